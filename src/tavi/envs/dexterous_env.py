@@ -1,0 +1,221 @@
+"""The Gymnasium environment: a task's scene with the tactile Allegro hand, stepped at 10 Hz.
+
+Observation (a dict):
+
+============== ====================== =====================================================================
+key            shape / dtype          meaning
+============== ====================== =====================================================================
+``image``      (H, W, 3) uint8        RGB image of the fixed ``front`` camera
+``tactile``    (15, 4, 4, 3) float32  taxel forces in newtons, pad frames (:mod:`tavi.robot.tactile`)
+``hand_joints``(16,) float32          measured joint angles (rad), paper order
+``arm_pose``   (7,) float32           palm position (m) and unit quaternion (w, x, y, z), world frame
+============== ====================== =====================================================================
+
+Action: 23 absolute targets in the paper's order: hand joints 0-15 (index, middle, ring, thumb; rad), then the
+palm position (m) and orientation quaternion (w, x, y, z). Joint targets beyond the limits and positions outside
+the workspace are clipped, the quaternion is normalised. A NaN, infinite or wrongly shaped action raises
+``ValueError``. The wrist target moves linearly (position) and by normalised interpolation (orientation) from the
+previous target to the new one over the 0.1 s control period, as an arm's Cartesian controller would.
+
+The environment gives no reward of its own (``reward`` is always 0): TAVI computes its reward from images, by
+optimal transport against the expert demonstration. ``info["success"]`` tells whether the task is achieved.
+Episodes are truncated after the task's ``episode_length`` steps and never terminate early.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from .._mujoco import mujoco
+from ..robot import allegro
+from ..robot.tactile import TACTILE_SHAPE, read_tactile, sensor_addresses
+from ..tasks import DEFAULT_TASK, Placement, Task, make_task
+from ..tasks.base import ACTION_DIM
+from .scene import CONTROL_HZ, SUBSTEPS, CameraConfig, build_model
+
+#: Workspace of the palm position target (m), world frame: rows x, y, z; columns low, high.
+WORKSPACE = np.array([[-0.30, 0.40], [-0.35, 0.35], [0.02, 0.45]])
+_CHUNKS = 5  # wrist target interpolation points per control period
+
+
+def _action_bounds() -> tuple[np.ndarray, np.ndarray]:
+    low = np.concatenate([allegro.JOINT_LOW, WORKSPACE[:, 0], -np.ones(4)]).astype(np.float32)
+    high = np.concatenate([allegro.JOINT_HIGH, WORKSPACE[:, 1], np.ones(4)]).astype(np.float32)
+    return low, high
+
+
+def validate_action(action, low: np.ndarray, high: np.ndarray) -> np.ndarray:
+    """Check and clip a 23-d action; returns float64 targets with a unit quaternion."""
+    try:
+        a = np.asarray(action, dtype=np.float64)
+    except (TypeError, ValueError) as e:
+        raise ValueError(f"action must be 23 numbers, got {type(action).__name__}: {e}") from None
+    if a.shape != (ACTION_DIM,):
+        raise ValueError(f"action must have shape ({ACTION_DIM},), got {a.shape}")
+    if not np.all(np.isfinite(a)):
+        bad = np.flatnonzero(~np.isfinite(a)).tolist()
+        raise ValueError(f"action has NaN or infinite values at dims {bad}")
+    out = np.clip(a, low, high)
+    n = np.linalg.norm(out[19:])
+    if n < 1e-6:
+        raise ValueError("action quaternion (dims 19-22) has zero norm")
+    out[19:] /= n
+    return out
+
+
+class TaviEnv(gym.Env):
+    """Simulated tactile Allegro hand on a Cartesian wrist, doing one of the paper's tasks.
+
+    Args:
+        task: task name or a :class:`~tavi.tasks.Task`.
+        image_size: side of the square observation image (pixels).
+        render_image: if False the ``image`` observation is all zeros (faster, for scripted evaluation).
+        render_mode: ``"rgb_array"`` to make :meth:`render` return frames of ``render_size`` pixels.
+        render_size: side of the frames returned by :meth:`render` (videos).
+    """
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": CONTROL_HZ}
+
+    def __init__(
+        self,
+        task: str | Task = DEFAULT_TASK,
+        image_size: int = 84,
+        render_image: bool = True,
+        render_mode: str | None = None,
+        render_size: int = 256,
+    ):
+        if render_mode not in (None, "rgb_array"):
+            raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
+        if not isinstance(image_size, int) or not 16 <= image_size <= 1024:
+            raise ValueError(f"image_size must be an integer in [16, 1024], got {image_size!r}")
+        self.task: Task = make_task(task) if isinstance(task, str) else task
+        self.config = self.task.config
+        self.image_size = image_size
+        self.render_image = render_image
+        self.render_mode = render_mode
+        self.render_size = render_size
+        cam = CameraConfig(width=max(image_size, render_size), height=max(image_size, render_size))
+        self.model = build_model(self.task, cam)
+        self.data = mujoco.MjData(self.model)
+        self._tactile_adr = sensor_addresses(self.model)
+        first = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_JOINT, allegro.JOINT_NAMES[0])
+        self._hand_qadr = int(self.model.jnt_qposadr[first])
+        self._hand_vadr = int(self.model.jnt_dofadr[first])
+        self._root = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_BODY, "hand_root")
+        self._renderer: mujoco.Renderer | None = None
+        self._video_renderer: mujoco.Renderer | None = None
+        self._low, self._high = _action_bounds()
+        self.action_space = gym.spaces.Box(self._low, self._high, dtype=np.float32)
+        self.observation_space = gym.spaces.Dict(
+            {
+                "image": gym.spaces.Box(0, 255, (image_size, image_size, 3), dtype=np.uint8),
+                "tactile": gym.spaces.Box(-np.inf, np.inf, TACTILE_SHAPE, dtype=np.float32),
+                "hand_joints": gym.spaces.Box(-np.pi, np.pi, (16,), dtype=np.float32),
+                "arm_pose": gym.spaces.Box(-np.inf, np.inf, (7,), dtype=np.float32),
+            }
+        )
+        self.placement: Placement = self.config.nominal
+        self.requested_placement: Placement = self.config.nominal
+        self._step = 0
+        self._target = np.zeros(ACTION_DIM)
+
+    # ----------------------------------------------------------------------------------------------- reset/step
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        super().reset(seed=seed)
+        options = options or {}
+        if options.get("placement") is not None:
+            p = options["placement"]
+            requested = p if isinstance(p, Placement) else Placement.from_array(p)
+        else:
+            requested = self.task.sample_placement(self.np_random)
+        self.requested_placement = requested
+        self.placement = self.task.jitter(requested, self.np_random)
+        m, d = self.model, self.data
+        mujoco.mj_resetData(m, d)
+        home_arm = np.asarray(self.config.home_arm, dtype=float)
+        home_arm[3:] /= np.linalg.norm(home_arm[3:])
+        d.mocap_pos[0], d.mocap_quat[0] = home_arm[:3], home_arm[3:]
+        d.qpos[:3], d.qpos[3:7] = home_arm[:3], home_arm[3:]
+        d.qpos[self._hand_qadr : self._hand_qadr + 16] = self.config.home_joints
+        d.ctrl[:16] = self.config.home_joints
+        self.task.place_objects(m, d, self.placement)
+        mujoco.mj_forward(m, d)
+        self._target = np.concatenate([self.config.home_joints, home_arm])
+        self._step = 0
+        return self._observation(), self._info()
+
+    def step(self, action):
+        target = validate_action(action, self._low, self._high)
+        m, d = self.model, self.data
+        d.ctrl[:16] = target[:16]
+        p0, q0 = d.mocap_pos[0].copy(), d.mocap_quat[0].copy()
+        q1 = target[19:] if np.dot(q0, target[19:]) >= 0 else -target[19:]
+        per_chunk = SUBSTEPS // _CHUNKS
+        sensor_bit = int(mujoco.mjtDisableBit.mjDSBL_SENSOR)
+        for c in range(_CHUNKS):
+            w = (c + 1) / _CHUNKS
+            d.mocap_pos[0] = (1 - w) * p0 + w * target[16:19]
+            q = (1 - w) * q0 + w * q1
+            d.mocap_quat[0] = q / np.linalg.norm(q)
+            # Tactile sensors only matter at the end of the control period: skip them on the inner substeps.
+            m.opt.disableflags |= sensor_bit
+            mujoco.mj_step(m, d, nstep=per_chunk if c < _CHUNKS - 1 else per_chunk - 1)
+        m.opt.disableflags &= ~sensor_bit
+        mujoco.mj_step(m, d)
+        self._target = target
+        self._step += 1
+        truncated = self._step >= self.config.episode_length
+        return self._observation(), 0.0, False, truncated, self._info()
+
+    # ----------------------------------------------------------------------------------------------- observation
+    def _observation(self) -> dict[str, np.ndarray]:
+        d = self.data
+        if self.render_image:
+            image = self._render_camera(self.image_size, video=False)
+        else:
+            image = np.zeros((self.image_size, self.image_size, 3), dtype=np.uint8)
+        arm = np.concatenate([d.xpos[self._root], d.xquat[self._root]]).astype(np.float32)
+        return {
+            "image": image,
+            "tactile": read_tactile(self.model, d, self._tactile_adr),
+            "hand_joints": d.qpos[self._hand_qadr : self._hand_qadr + 16].astype(np.float32),
+            "arm_pose": arm,
+        }
+
+    def _info(self) -> dict[str, Any]:
+        return {
+            "success": self.task.success(self.model, self.data),
+            "placement": self.placement,
+            "requested_placement": self.requested_placement,
+            "step": self._step,
+            "time": self._step / CONTROL_HZ,
+        }
+
+    def _render_camera(self, size: int, video: bool) -> np.ndarray:
+        attr = "_video_renderer" if video else "_renderer"
+        r = getattr(self, attr)
+        if r is None:
+            r = mujoco.Renderer(self.model, size, size)
+            setattr(self, attr, r)
+        r.update_scene(self.data, "front")
+        return r.render()
+
+    def render(self):
+        if self.render_mode != "rgb_array":
+            return None
+        return self._render_camera(self.render_size, video=True)
+
+    @property
+    def target(self) -> np.ndarray:
+        """The last executed (clipped, normalised) action."""
+        return self._target.copy()
+
+    def close(self):
+        for attr in ("_renderer", "_video_renderer"):
+            r = getattr(self, attr)
+            if r is not None:
+                r.close()
+                setattr(self, attr, None)

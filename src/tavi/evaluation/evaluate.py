@@ -1,0 +1,108 @@
+"""Run policies at the evaluation or random placements and count successes."""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+
+from ..envs import TaviEnv
+from ..tasks import Placement
+from .policies import Policy
+
+log = logging.getLogger(__name__)
+
+
+@dataclass
+class Episode:
+    """One rollout. ``frames`` are only kept when asked for (videos)."""
+
+    placement: Placement
+    success: bool
+    steps: int
+    observations: list[dict] = field(default_factory=list, repr=False)
+    actions: list[np.ndarray] = field(default_factory=list, repr=False)
+    frames: list[np.ndarray] = field(default_factory=list, repr=False)
+
+
+def run_episode(
+    env: TaviEnv,
+    policy: Policy,
+    placement: Placement | None = None,
+    seed: int | None = None,
+    record: bool = False,
+    video: bool = False,
+) -> Episode:
+    """Roll ``policy`` out for one full episode; success is the task's test at the last step."""
+    obs, info = env.reset(seed=seed, options={"placement": placement})
+    policy.reset(info["placement"])
+    ep = Episode(placement=info["requested_placement"], success=False, steps=0)
+    if record:
+        ep.observations.append(obs)
+    if video:
+        ep.frames.append(env.render())
+    truncated, step = False, 0
+    while not truncated:
+        action = policy.act(obs, step)
+        obs, _, _, truncated, info = env.step(action)
+        step += 1
+        if record:
+            ep.observations.append(obs)
+            ep.actions.append(env.target)
+        if video:
+            ep.frames.append(env.render())
+    ep.success, ep.steps = bool(info["success"]), step
+    return ep
+
+
+@dataclass
+class EvalResult:
+    task: str
+    policy: str
+    placements: str
+    episodes: int
+    successes: int
+    success_rate: float
+    per_episode: list[dict]
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+def evaluate(
+    env: TaviEnv,
+    policy: Policy,
+    placements: str = "eval",
+    seed: int = 0,
+    episodes: int = 10,
+    video_episodes: int = 0,
+) -> tuple[EvalResult, list[Episode]]:
+    """Evaluate a policy.
+
+    Args:
+        placements: ``"eval"`` for the task's 10 fixed evaluation placements, ``"random"`` for ``episodes``
+            placements drawn from the training distribution with ``seed``.
+        video_episodes: how many of the first episodes keep rendered frames.
+    """
+    cfg = env.config
+    if placements == "eval":
+        plist: list[Placement | None] = list(cfg.eval_placements)
+        seeds = [seed] * len(plist)
+    elif placements == "random":
+        if episodes < 1:
+            raise ValueError(f"episodes must be at least 1, got {episodes}")
+        rng = np.random.default_rng(seed)
+        plist = [cfg.train_placements.sample(cfg.nominal, rng) for _ in range(episodes)]
+        seeds = [seed + i for i in range(episodes)]
+    else:
+        raise ValueError(f"placements must be 'eval' or 'random', got {placements!r}")
+    rows, kept = [], []
+    for i, (p, s) in enumerate(zip(plist, seeds)):
+        ep = run_episode(env, policy, placement=p, seed=s, video=i < video_episodes)
+        log.info("%s %s episode %d at %s: %s", cfg.name, policy.name, i, p, "success" if ep.success else "failure")
+        rows.append({"placement": [p.x, p.y, p.yaw], "success": ep.success})
+        kept.append(ep)
+    n_ok = sum(r["success"] for r in rows)
+    res = EvalResult(cfg.name, policy.name, placements, len(rows), n_ok, n_ok / len(rows), rows)
+    return res, kept
