@@ -1,0 +1,29 @@
+# Quick start: `make run` (set up, then run the main job) and `make test` (set up, then run the tests).
+PYTHON ?= python3
+VENV ?= .venv
+PY := $(VENV)/bin/python
+TASK ?= sponge_flipping
+export MUJOCO_GL ?= egl
+
+.PHONY: setup run test bench clean
+
+$(VENV)/.installed: pyproject.toml
+	$(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install -q --upgrade pip
+	$(PY) -m pip install -q -e ".[dev]"
+	touch $@
+
+setup: $(VENV)/.installed
+
+run: setup
+	$(VENV)/bin/tavi run --task $(TASK) --out runs/$(TASK)
+
+test: setup
+	$(PY) -m pytest
+
+bench: setup
+	$(VENV)/bin/tavi bench sim --task sponge_flipping --json
+	$(VENV)/bin/tavi bench sim --task peg_insertion --json
+
+clean:
+	rm -rf $(VENV) runs
