@@ -13,9 +13,7 @@ from ..envs import TaviEnv
 from ..evaluation.policies import ExpertPolicy
 
 
-def bench_sim(task: str = "sponge_flipping", episodes: int = 3, image_size: int = 84) -> dict:
-    """Time the expert's episodes in the full env, then the same model's bare ``mj_step``."""
-    env = TaviEnv(task, image_size=image_size)
+def _time_episodes(env: TaviEnv, episodes: int) -> tuple[int, float]:
     expert = ExpertPolicy(env.task)
     n_steps, elapsed = 0, 0.0
     for ep in range(episodes + 1):  # the first episode warms up the renderer and is not timed
@@ -27,6 +25,17 @@ def bench_sim(task: str = "sponge_flipping", episodes: int = 3, image_size: int 
         if ep > 0:
             elapsed += time.perf_counter() - t0
             n_steps += env.config.episode_length
+    return n_steps, elapsed
+
+
+def bench_sim(task: str = "sponge_flipping", episodes: int = 3, image_size: int = 84) -> dict:
+    """Time the expert's episodes in the full env (image + tactile), the env without rendering, and the same
+    model's bare ``mj_step``. MuJoCo runs single-threaded, so all figures are for one core."""
+    blind = TaviEnv(task, render_image=False)
+    n_blind, t_blind = _time_episodes(blind, episodes)
+    blind.close()
+    env = TaviEnv(task, image_size=image_size)
+    n_steps, elapsed = _time_episodes(env, episodes)
     env_sps = n_steps / elapsed
 
     # Bare physics at the state the expert left (contacts present), sensors on.
@@ -41,6 +50,7 @@ def bench_sim(task: str = "sponge_flipping", episodes: int = 3, image_size: int 
         "image_size": image_size,
         "env_steps": n_steps,
         "env_steps_per_s": round(env_sps, 1),
+        "env_steps_per_s_no_image": round(n_blind / t_blind, 1),
         "physics_steps_per_s": round(phys_sps, 1),
         "realtime_factor": round(env_sps / 10.0, 1),
         "peak_rss_mb": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1),

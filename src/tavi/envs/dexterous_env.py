@@ -24,7 +24,7 @@ Episodes are truncated after the task's ``episode_length`` steps and never termi
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, Callable
 
 import gymnasium as gym
 import numpy as np
@@ -117,6 +117,7 @@ class TaviEnv(gym.Env):
                 "arm_pose": gym.spaces.Box(-np.inf, np.inf, (7,), dtype=np.float32),
             }
         )
+        self._substep_hook: Callable[["TaviEnv"], None] | None = None
         self.placement: Placement = self.config.nominal
         self.requested_placement: Placement = self.config.nominal
         self._step = 0
@@ -155,16 +156,23 @@ class TaviEnv(gym.Env):
         q1 = target[19:] if np.dot(q0, target[19:]) >= 0 else -target[19:]
         per_chunk = SUBSTEPS // _CHUNKS
         sensor_bit = int(mujoco.mjtDisableBit.mjDSBL_SENSOR)
+        hook = self._substep_hook
         for c in range(_CHUNKS):
             w = (c + 1) / _CHUNKS
             d.mocap_pos[0] = (1 - w) * p0 + w * target[16:19]
             q = (1 - w) * q0 + w * q1
             d.mocap_quat[0] = q / np.linalg.norm(q)
+            if hook is not None:  # one substep at a time, sensors on: same physics, observable in between
+                for _ in range(per_chunk):
+                    mujoco.mj_step(m, d)
+                    hook(self)
+                continue
             # Tactile sensors only matter at the end of the control period: skip them on the inner substeps.
             m.opt.disableflags |= sensor_bit
             mujoco.mj_step(m, d, nstep=per_chunk if c < _CHUNKS - 1 else per_chunk - 1)
-        m.opt.disableflags &= ~sensor_bit
-        mujoco.mj_step(m, d)
+            m.opt.disableflags &= ~sensor_bit
+        if hook is None:
+            mujoco.mj_step(m, d)
         self._target = target
         self._step += 1
         truncated = self._step >= self.config.episode_length
@@ -172,17 +180,15 @@ class TaviEnv(gym.Env):
 
     # ----------------------------------------------------------------------------------------------- observation
     def _observation(self) -> dict[str, np.ndarray]:
-        d = self.data
         if self.render_image:
-            image = self._render_camera(self.image_size, video=False)
+            image = self.camera_image()
         else:
             image = np.zeros((self.image_size, self.image_size, 3), dtype=np.uint8)
-        arm = np.concatenate([d.xpos[self._root], d.xquat[self._root]]).astype(np.float32)
         return {
             "image": image,
-            "tactile": read_tactile(self.model, d, self._tactile_adr),
-            "hand_joints": d.qpos[self._hand_qadr : self._hand_qadr + 16].astype(np.float32),
-            "arm_pose": arm,
+            "tactile": self.read_tactile(),
+            "hand_joints": self.read_hand_joints(),
+            "arm_pose": self.read_arm_pose(),
         }
 
     def _info(self) -> dict[str, Any]:
@@ -207,6 +213,25 @@ class TaviEnv(gym.Env):
         if self.render_mode != "rgb_array":
             return None
         return self._render_camera(self.render_size, video=True)
+
+    def set_substep_hook(self, hook: Callable[["TaviEnv"], None] | None) -> None:
+        """Call ``hook(env)`` after every physics substep (2 ms) of :meth:`step`, e.g. to record sensor streams at
+        their own rates. The physics are the same with or without a hook; stepping is slower with one."""
+        self._substep_hook = hook
+
+    def read_tactile(self) -> np.ndarray:
+        """The current tactile reading, (15, 4, 4, 3) float32 newtons."""
+        return read_tactile(self.model, self.data, self._tactile_adr)
+
+    def read_hand_joints(self) -> np.ndarray:
+        return self.data.qpos[self._hand_qadr : self._hand_qadr + 16].astype(np.float32)
+
+    def read_arm_pose(self) -> np.ndarray:
+        return np.concatenate([self.data.xpos[self._root], self.data.xquat[self._root]]).astype(np.float32)
+
+    def camera_image(self) -> np.ndarray:
+        """Render the ``front`` camera now at the observation resolution."""
+        return self._render_camera(self.image_size, video=False)
 
     @property
     def target(self) -> np.ndarray:
