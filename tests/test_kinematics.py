@@ -192,3 +192,42 @@ def test_tip_sites_are_on_the_distal_links(model):
         sid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, site)
         body = mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_BODY, model.site_bodyid[sid])
         assert body == f"{prefix}_distal"
+
+
+# ------------------------------------------------------------------------------------------------------ self contact
+def _hand_self_contacts(model, data) -> list[tuple[str, str]]:
+    root = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, "hand_root")
+    pairs = []
+    for c in data.contact[: data.ncon]:
+        b1, b2 = model.geom_bodyid[c.geom1], model.geom_bodyid[c.geom2]
+        if model.body_rootid[b1] == root and model.body_rootid[b2] == root:
+            pairs.append((mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_BODY, b1),
+                          mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_BODY, b2)))
+    return pairs
+
+
+@pytest.mark.parametrize(
+    "task",
+    ["sponge_flipping", "peg_insertion"],
+)
+def test_home_pose_has_no_hand_self_contact_and_tracks_targets(task):
+    env = TaviEnv(task, render_image=False)
+    env.reset(seed=0)
+    for _ in range(10):
+        obs, *_ = env.step(env.target)
+    assert _hand_self_contacts(env.model, env.data) == []
+    np.testing.assert_allclose(obs["hand_joints"], env.config.home_joints, atol=0.03)
+
+
+def test_thumb_rotation_range_is_free_of_palm_contact(model):
+    data = mujoco.MjData(model)
+    adr = _hand_qpos_adr(model)
+    hits = []
+    for q0 in np.linspace(JOINT_LOW[12], JOINT_HIGH[12], 7):
+        mujoco.mj_resetData(model, data)
+        data.qpos[adr] = np.clip(0.0, JOINT_LOW, JOINT_HIGH)
+        data.qpos[adr[12]] = q0
+        mujoco.mj_forward(model, data)
+        if _hand_self_contacts(model, data):
+            hits.append(round(float(q0), 3))
+    assert hits == [], f"hand self-contact at thumb j0 = {hits}"

@@ -58,7 +58,8 @@ def validate_action(action, low: np.ndarray, high: np.ndarray) -> np.ndarray:
     if not np.all(np.isfinite(a)):
         bad = np.flatnonzero(~np.isfinite(a)).tolist()
         raise ValueError(f"action has NaN or infinite values at dims {bad}")
-    out = np.clip(a, low, high)
+    out = a.copy()
+    out[:19] = np.clip(a[:19], low[:19], high[:19])
     n = np.linalg.norm(out[19:])
     if n < 1e-6:
         raise ValueError("action quaternion (dims 19-22) has zero norm")

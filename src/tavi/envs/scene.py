@@ -59,6 +59,7 @@ def build_scene_xml(task: Task, camera: CameraConfig | None = None, hand: HandCo
     {h.worldbody}
     {task.objects_xml()}
   </worldbody>
+  <contact>{h.contact}</contact>
   <equality>{h.equality}</equality>
   <actuator>{h.actuator}</actuator>
   <sensor>{h.sensor}</sensor>

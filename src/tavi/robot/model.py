@@ -133,6 +133,7 @@ class HandMJCF:
     actuator: str
     sensor: str
     equality: str
+    contact: str
 
 
 def hand_mjcf(home_pos, home_quat=PALM_DOWN_QUAT, config: HandConfig | None = None) -> HandMJCF:
@@ -172,4 +173,8 @@ def hand_mjcf(home_pos, home_quat=PALM_DOWN_QUAT, config: HandConfig | None = No
         f'<weld name="wrist" body1="wrist_target" body2="hand_root" solref="{_f(cfg.weld_solref)}" '
         f'solimp="{_f(cfg.weld_solimp)}"/>'
     )
-    return HandMJCF(default=default, worldbody=palm, actuator=actuators, sensor="".join(sensors), equality=equality)
+    # The thumb's proximal link sits inside the palm's collision box (as on the real hand's meshes, whose MuJoCo
+    # model excludes the same pair); without this the two are pressed together permanently.
+    contact = '<exclude body1="hand_root" body2="th_proximal"/>'
+    return HandMJCF(default=default, worldbody=palm, actuator=actuators, sensor="".join(sensors), equality=equality,
+                    contact=contact)

@@ -17,8 +17,10 @@ indexed ``[pad, i, j, axis]``:
 - axes ``(x, y, z)`` as on a XELA uSkin sensor: ``x`` and ``y`` are the shear force the object exerts on the pad,
   ``z`` the normal force, positive when the pad is pressed.
 
-A fingertip pad's frame is tilted 40 degrees from the palmar normal towards the tip, so that its window covers the
-pulp and the end of the rounded fingertip.
+A fingertip pad's frame is tilted 40 degrees from the palmar normal towards the tip, so that its window (±70°)
+covers the pulp and the end of the rounded fingertip. Its ``z`` is the force along that central axis, not along
+the local surface normal: near the rim of the window a contact with friction can read a small negative ``z``
+(measured: -0.25 N for a 1 N press 63° off the axis with 0.8 N of friction). The flat pads do not have this.
 """
 
 from __future__ import annotations

@@ -16,13 +16,13 @@ SPONGE_MASS = 0.02
 # Scripted expert: a thumb-index pinch along the sponge's length, then a roll of the wrist about that axis.
 _REST = [0.0, 0.1, 0.1, 0.1]
 _INDEX_OPEN = [0.0, 0.2, 0.6, 0.3]
-_INDEX_CLOSED = [0.0, 0.8, 1.44, 0.9]
+_INDEX_CLOSED = [0.0, 0.95, 1.44, 1.0]
 _THUMB_OPEN = [0.36, 1.16, 0.5, 0.5]
-_THUMB_BACKSTOP = [0.36, 1.16, 1.03, 1.25]
+_THUMB_BACKSTOP = [0.6, 1.16, 0.8, 1.4]
 OPEN = np.array(_INDEX_OPEN + _REST * 2 + _THUMB_OPEN)
 BACKSTOP = np.array(_INDEX_OPEN + _REST * 2 + _THUMB_BACKSTOP)
 PINCHED = np.array(_INDEX_CLOSED + _REST * 2 + _THUMB_BACKSTOP)
-GRASP_POINT = np.array([0.07, 0.045, -0.012])  # palm frame: between the thumb and index fingertips
+GRASP_POINT = np.array([0.07, 0.045, -0.011])  # palm frame: between the thumb and index fingertips
 GRASP_HEIGHT = 0.016
 LIFT_HEIGHT = 0.10
 ROLL = -np.pi / 2  # index side down, so the palm stays clear of the table
