@@ -1,0 +1,1 @@
+"""Online residual RL: the residual action, the DrQ-v2 (DDPG) learner, its replay buffer."""

@@ -1,0 +1,148 @@
+import numpy as np
+import pytest
+import torch
+
+from tavi.envs.dexterous_env import _action_bounds
+from tavi.learner.drqv2 import DrQv2Agent, DrQv2Config
+from tavi.learner.replay import ReplayBuffer
+from tavi.learner.residual import compose_action, executed_offset
+from tavi.tasks import make_task
+
+LOW, HIGH = _action_bounds()
+
+
+def _episode(T, obs_dim=2, start=0.0):
+    obs = np.arange(T + 1, dtype=np.float32)[:, None].repeat(obs_dim, 1) + start
+    return obs, np.zeros((T, 1), np.float32), np.arange(1, T + 1, dtype=np.float32)
+
+
+def test_nstep_return_by_hand():
+    buf = ReplayBuffer(2, 1, capacity=100, nstep=3, discount=0.5)
+    obs, act, rew = _episode(5)  # rewards 1..5, obs value = index
+    buf.add_episode(obs, act, rew, terminated=False)
+    rng = np.random.default_rng(0)
+    b = buf.sample(500, rng)
+    for o, r, d, no in zip(b["obs"][:, 0], b["reward"], b["discount"], b["next_obs"][:, 0]):
+        i = int(o)
+        n = min(3, 5 - i)  # truncated by the episode end (time limit: bootstrap)
+        expect = sum(0.5**k * (i + 1 + k) for k in range(n))
+        assert r == pytest.approx(expect)
+        assert d == pytest.approx(0.5**n)
+        assert no == i + n
+
+
+def test_nstep_stops_at_termination_and_episode_boundary():
+    buf = ReplayBuffer(2, 1, capacity=100, nstep=3, discount=0.9)
+    o1, a1, r1 = _episode(2)
+    buf.add_episode(o1, a1, r1, terminated=True)
+    o2, a2, r2 = _episode(4, start=100.0)
+    buf.add_episode(o2, a2, r2, terminated=False)
+    b = buf.sample(400, np.random.default_rng(1))
+    first = b["obs"][:, 0] < 100
+    # from the first episode's step 1 the window ends with termination: no bootstrap, no reward from episode 2
+    last = first & (b["obs"][:, 0] == 1)
+    assert last.any()
+    assert np.all(b["discount"][last] == 0) and np.allclose(b["reward"][last], 2.0)
+    step0 = first & (b["obs"][:, 0] == 0)
+    assert np.allclose(b["reward"][step0], 1 + 0.9 * 2) and np.all(b["discount"][step0] == 0)
+    assert np.all(b["next_obs"][first, 0] < 100)
+
+
+def test_ring_buffer_does_not_chain_newest_to_oldest():
+    buf = ReplayBuffer(2, 1, capacity=7, nstep=3, discount=1.0)
+    for k in range(4):
+        o, a, r = _episode(3, start=10.0 * k)
+        buf.add_episode(o, a, r, terminated=False)
+    b = buf.sample(300, np.random.default_rng(2))
+    # each sample's next_obs must come from the same episode (same tens digit)
+    assert np.all(b["next_obs"][:, 0] // 10 == b["obs"][:, 0] // 10)
+
+
+def test_actor_masks_inside_and_critic_learns_on_masked_actions():
+    mask = np.zeros(5, np.float32)
+    mask[[1, 3]] = 1
+    agent = DrQv2Agent(4, 5, DrQv2Config(batch_size=8, hidden_dim=16, feature_dim=8, ou_steps=0), mask=mask)
+    obs = torch.randn(32, 4)
+    mu = agent.actor(obs)
+    s = agent.actor.sample(obs, std=0.5, clip=0.3)
+    assert torch.all(mu[:, [0, 2, 4]] == 0) and torch.all(s[:, [0, 2, 4]] == 0)
+    assert torch.any(s[:, 1] != 0)
+    a = agent.act(np.zeros(4), step=10)
+    assert np.all(a[[0, 2, 4]] == 0)
+    # OU exploration phase is masked too
+    agent2 = DrQv2Agent(4, 5, DrQv2Config(ou_steps=100), mask=mask)
+    assert np.all(agent2.act(np.zeros(4), step=0)[[0, 2, 4]] == 0)
+
+
+def test_critic_target_uses_min_of_twin_q():
+    agent = DrQv2Agent(3, 2, DrQv2Config(hidden_dim=8, feature_dim=4))
+    b = {"next_obs": torch.randn(6, 3), "reward": torch.ones(6), "discount": torch.full((6,), 0.5)}
+    torch.manual_seed(0)
+    t = agent.critic_target_value(b, step=0)
+    torch.manual_seed(0)
+    with torch.no_grad():
+        a = agent.actor.sample(b["next_obs"], agent.config.std(0), agent.config.std_clip)
+        q1, q2 = agent.critic_target(b["next_obs"], a)
+    torch.testing.assert_close(t, 1 + 0.5 * torch.min(q1, q2))
+
+
+def test_checkpoint_round_trip_continues_identically():
+    cfg = DrQv2Config(batch_size=16, hidden_dim=16, feature_dim=8)
+    a1 = DrQv2Agent(3, 2, cfg, seed=1)
+    buf = ReplayBuffer(3, 2, 100, 3, 0.99)
+    rng = np.random.default_rng(0)
+    buf.add_episode(rng.normal(size=(21, 3)), rng.uniform(-1, 1, (20, 2)), rng.normal(size=20), False)
+    for step in range(1, 9):
+        a1.update(buf.sample(16, np.random.default_rng(step)), step)
+    state, bstate = a1.state_dict(), buf.state_dict()
+    a2 = DrQv2Agent(3, 2, cfg, seed=99)
+    a2.load_state_dict(state)
+    buf2 = ReplayBuffer(3, 2, 100, 3, 0.99)
+    buf2.load_state_dict(bstate)
+    torch.manual_seed(5)
+    m1 = a1.update(buf.sample(16, np.random.default_rng(42)), 12)
+    torch.manual_seed(5)
+    m2 = a2.update(buf2.sample(16, np.random.default_rng(42)), 12)
+    assert m1 == pytest.approx(m2)
+    for p, q in zip(a1.actor.parameters(), a2.actor.parameters()):
+        torch.testing.assert_close(p, q)
+
+
+def test_compose_action_mask_scale_and_rotation():
+    task = make_task("sponge_flipping")
+    cfg = task.config
+    base = np.concatenate([cfg.home_joints, cfg.home_arm])
+    out = np.ones(23)
+    a = compose_action(base, out, cfg.offset_scale, cfg.offset_mask, LOW, HIGH)
+    m = cfg.offset_mask.astype(bool)
+    assert np.allclose(a[:19][~m[:19]], base[:19][~m[:19]])  # no offset on masked dims
+    assert np.allclose(a[16:18], base[16:18] + cfg.arm_offset_scale)
+    assert np.allclose(a[19:], base[19:] / np.linalg.norm(base[19:]))  # no rotation dims enabled
+    # rotation offset: 0.1 rad about world z composes into a unit quaternion rotated by 0.1 rad
+    mask = np.zeros(23)
+    mask[21] = 1
+    scale = np.full(23, 0.1)
+    a = compose_action(base, np.eye(23)[21], scale, mask, LOW, HIGH)
+    assert np.linalg.norm(a[19:]) == pytest.approx(1)
+    dot = abs(np.dot(a[19:], base[19:] / np.linalg.norm(base[19:])))
+    assert 2 * np.arccos(min(dot, 1.0)) == pytest.approx(0.1, abs=1e-9)
+
+
+def test_executed_offset_reflects_clipping():
+    task = make_task("peg_insertion")
+    cfg = task.config
+    base = np.concatenate([cfg.home_joints, cfg.home_arm])
+    base[0] = HIGH[0] - 0.05  # index j0 near its limit: a +0.1 offset gets clipped
+    out = np.zeros(23)
+    out[0] = 1.0
+    a = compose_action(base, out, cfg.offset_scale, cfg.offset_mask, LOW, HIGH)
+    assert a[0] == pytest.approx(HIGH[0])
+    exe = executed_offset(base, a, out, cfg.offset_scale, cfg.offset_mask)
+    assert exe[0] == pytest.approx(0.05 / cfg.hand_offset_scale)
+
+
+def test_unused_quaternion_dim_must_be_masked():
+    mask = np.zeros(23)
+    mask[22] = 1
+    with pytest.raises(ValueError, match="dim 22"):
+        compose_action(np.r_[np.zeros(19), 1, 0, 0, 0], np.zeros(23), np.ones(23), mask, LOW, HIGH)
