@@ -1,0 +1,92 @@
+"""Policy inputs: frozen image and tactile features, proprioception and the base action, normalised.
+
+Each input block can be switched off, which is how the paper's baselines are made: AVI (no tactile input) drops
+``tactile``, "tactile only" drops ``image``. Normalisation statistics (per-dimension mean and std) are computed once
+from the expert demonstration's frames and then frozen; they are saved with the run.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Protocol
+
+import numpy as np
+
+POLICY_INPUTS = ("image", "tactile", "proprio", "base")
+
+
+class FeatureEncoder(Protocol):
+    def encode(self, x: np.ndarray, batch_size: int = 256) -> np.ndarray: ...
+
+
+def raw_tactile_features(tactile: np.ndarray) -> np.ndarray:
+    """(N, 15, 4, 4, 3) -> (N, 45): per pad, the summed x, y and z force (a compact stand-in for an encoder)."""
+    t = np.asarray(tactile, dtype=np.float32)
+    return t.sum(axis=(2, 3)).reshape(len(t), -1)
+
+
+@dataclass
+class FeatureExtractor:
+    """Turns observations (+ the base action) into the policy's input vector.
+
+    Args:
+        image_encoder: frozen image encoder (``encode(uint8 (N, H, W, 3)) -> (N, D)``), needed when ``image`` is an
+            input or the reward uses image features.
+        tactile_encoder: frozen tactile encoder (``encode((N, 15, 4, 4, 3)) -> (N, D)``); None uses
+            :func:`raw_tactile_features`.
+        inputs: which blocks make up the policy input, a subset of ``POLICY_INPUTS``.
+    """
+
+    image_encoder: FeatureEncoder | None
+    tactile_encoder: FeatureEncoder | None
+    inputs: tuple[str, ...] = POLICY_INPUTS
+    stats: dict[str, tuple[np.ndarray, np.ndarray]] = field(default_factory=dict)
+
+    def __post_init__(self):
+        bad = [i for i in self.inputs if i not in POLICY_INPUTS]
+        if bad or not self.inputs:
+            raise ValueError(f"policy inputs must be a non-empty subset of {POLICY_INPUTS}, got {self.inputs}")
+        if "image" in self.inputs and self.image_encoder is None:
+            raise ValueError("the policy uses image features but no image encoder was given")
+
+    # ---------------------------------------------------------------------------------------- raw blocks
+    def image_features(self, images: np.ndarray) -> np.ndarray:
+        if self.image_encoder is None:
+            raise ValueError("no image encoder was given")
+        return np.asarray(self.image_encoder.encode(np.asarray(images)), dtype=np.float32)
+
+    def tactile_features(self, tactile: np.ndarray) -> np.ndarray:
+        if self.tactile_encoder is None:
+            return raw_tactile_features(tactile)
+        return np.asarray(self.tactile_encoder.encode(np.asarray(tactile)), dtype=np.float32)
+
+    def blocks(self, images, tactile, hand_joints, arm_pose, base, image_feats=None) -> dict[str, np.ndarray]:
+        """Unnormalised blocks for N observations; pass ``image_feats`` to reuse already computed features."""
+        out = {}
+        if "image" in self.inputs:
+            out["image"] = self.image_features(images) if image_feats is None else np.asarray(image_feats)
+        if "tactile" in self.inputs:
+            out["tactile"] = self.tactile_features(tactile)
+        if "proprio" in self.inputs:
+            out["proprio"] = np.concatenate([np.asarray(hand_joints), np.asarray(arm_pose)], axis=-1)
+        if "base" in self.inputs:
+            out["base"] = np.asarray(base, dtype=np.float32)
+        return out
+
+    def fit(self, blocks: dict[str, np.ndarray]) -> None:
+        """Freeze per-dimension normalisation stats from N samples of each block."""
+        self.stats = {k: (v.mean(0), np.maximum(v.std(0), 1e-3 * (np.abs(v).mean() + 1e-6))) for k, v in blocks.items()}
+
+    def vector(self, blocks: dict[str, np.ndarray]) -> np.ndarray:
+        """Normalised, concatenated policy input (N, dim)."""
+        parts = []
+        for k in self.inputs:
+            mean, std = self.stats[k]
+            parts.append(np.clip((blocks[k] - mean) / std, -10, 10))
+        return np.concatenate(parts, axis=-1).astype(np.float32)
+
+    def state_dict(self) -> dict:
+        return {"inputs": list(self.inputs), "stats": {k: [m.tolist(), s.tolist()] for k, (m, s) in self.stats.items()}}
+
+    def load_stats(self, state: dict) -> None:
+        self.stats = {k: (np.asarray(m, np.float32), np.asarray(s, np.float32)) for k, (m, s) in state["stats"].items()}

@@ -1,0 +1,316 @@
+"""Online TAVI training in simulation: residual DrQ-v2 on top of open-loop replay, rewarded by OT matching.
+
+One episode:
+
+1. reset at a placement drawn from the task's training distribution;
+2. at step t the base policy replays the demonstration's action ``a_t`` (its last action past the end); the
+   actor adds a masked, scaled offset (:mod:`tavi.learner.residual`);
+3. at the end the episode's frames are encoded (the policy's image features are reused), the OT reward is computed
+   against the expert demonstration (:mod:`tavi.reward`) and written to the transitions, and the episode enters the
+   replay buffer;
+4. the learner updates on the buffer every step once ``seed_steps`` env steps have been taken.
+
+After each episode a checkpoint with everything needed to continue (networks, optimisers, replay buffer, every
+RNG state, the reward scale, the history) is written atomically; ``resume=True`` continues from it exactly.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import tempfile
+import time
+from dataclasses import asdict, dataclass, field, fields
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from ..envs import TaviEnv
+from ..envs.dexterous_env import _action_bounds
+from ..evaluation import ExpertPolicy, run_episode
+from ..reward import OTRewarder, RewardConfig
+from ..tasks import DEFAULT_TASK, TASK_NAMES, make_task
+from .drqv2 import DrQv2Agent, DrQv2Config
+from .features import POLICY_INPUTS, FeatureExtractor
+from .replay import ReplayBuffer
+from .residual import compose_action, executed_offset
+
+log = logging.getLogger(__name__)
+
+REWARD_FEATURES = ("image", "tactile", "image+tactile")
+CHECKPOINT = "checkpoint.pt"
+
+
+@dataclass
+class TrainConfig:
+    """Settings of one online training run (saved as ``config.json`` in the run directory)."""
+
+    task: str = DEFAULT_TASK
+    steps: int = 10_000
+    seed: int = 0
+    image_encoder: str | None = None
+    tactile_encoder: str | None = None
+    policy_inputs: tuple[str, ...] = POLICY_INPUTS
+    reward_features: str = "image"
+    episode_frames: int | None = 10
+    expert_frames: int | None = 1
+    reward_reg: float = 0.05
+    image_size: int = 84
+    video_every: int = 25
+    torch_threads: int = 1
+    agent: DrQv2Config = field(default_factory=DrQv2Config)
+
+    def __post_init__(self):
+        if self.task not in TASK_NAMES:
+            raise ValueError(f"unknown task {self.task!r}; known tasks: {', '.join(TASK_NAMES)}")
+        if self.reward_features not in REWARD_FEATURES:
+            raise ValueError(f"reward_features must be one of {REWARD_FEATURES}, got {self.reward_features!r}")
+        if "image" in (set(self.policy_inputs) | set(self.reward_features.split("+"))) and not self.image_encoder:
+            raise ValueError("an image encoder (path) is required for image policy inputs or an image reward")
+        for p in (self.image_encoder, self.tactile_encoder):
+            if p and not Path(p).is_file():
+                raise ValueError(f"encoder file not found: {p}")
+        if self.steps < 1:
+            raise ValueError(f"steps must be positive, got {self.steps}")
+        self.policy_inputs = tuple(self.policy_inputs)
+
+    def to_dict(self) -> dict:
+        d = asdict(self)
+        d["policy_inputs"] = list(self.policy_inputs)
+        return d
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "TrainConfig":
+        d = dict(d)
+        d["agent"] = DrQv2Config(**d.get("agent", {}))
+        known = {f.name for f in fields(cls)}
+        unknown = set(d) - known
+        if unknown:
+            raise ValueError(f"unknown training settings: {sorted(unknown)}")
+        return cls(**d)
+
+
+def _load_encoder(path: str | None):
+    if not path:
+        return None
+    from ..encoders.encoder import load_encoder
+
+    return load_encoder(path)
+
+
+def _atomic_torch_save(obj, path: Path) -> None:
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
+    os.close(fd)
+    try:
+        torch.save(obj, tmp)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def _l2(x: np.ndarray) -> np.ndarray:
+    return x / np.maximum(np.linalg.norm(x, axis=-1, keepdims=True), 1e-8)
+
+
+class TaviTrainer:
+    """Holds the environment, the frozen encoders, the expert demonstration, the learner and the buffer."""
+
+    def __init__(self, config: TrainConfig, run_dir: str | os.PathLike):
+        self.config = c = config
+        # Small networks: intra-op threads only add overhead on CPU, and on a busy 2-core machine two threads were
+        # measured 17x slower per update than one (87 ms vs 5 ms).
+        if c.torch_threads > 0:
+            torch.set_num_threads(c.torch_threads)
+        self.run_dir = Path(run_dir)
+        self.run_dir.mkdir(parents=True, exist_ok=True)
+        self.task = make_task(c.task)
+        self.env = TaviEnv(self.task, image_size=c.image_size, render_mode="rgb_array")
+        self.low, self.high = _action_bounds()
+        self.mask = self.task.config.offset_mask.astype(np.float64)
+        self.scale = self.task.config.offset_scale.astype(np.float64)
+        image_enc, tactile_enc = _load_encoder(c.image_encoder), _load_encoder(c.tactile_encoder)
+        self.features = FeatureExtractor(image_enc, tactile_enc, c.policy_inputs)
+
+        # The expert demonstration: the scripted expert at the nominal placement, recorded at 10 Hz.
+        demo = run_episode(self.env, ExpertPolicy(self.task), placement=self.task.config.nominal, seed=c.seed,
+                           record=True)
+        self.demo_actions = np.asarray(demo.actions)
+        obs = demo.observations
+        self.expert_image_feats = self.features.image_features(np.stack([o["image"] for o in obs])) \
+            if image_enc is not None else None
+        demo_blocks = self._blocks_of(obs, self.demo_actions, self.expert_image_feats)
+        self.features.fit(demo_blocks)
+        self.rewarder = OTRewarder(self.reward_features_of(obs, self.expert_image_feats),
+                                   RewardConfig(c.episode_frames, c.expert_frames, c.reward_reg))
+        obs_dim = self.features.vector(demo_blocks).shape[1]
+        self.agent = DrQv2Agent(obs_dim, 23, c.agent, mask=self.mask, seed=c.seed)
+        self.buffer = ReplayBuffer(obs_dim, 23, min(c.agent.buffer_size, c.steps + 1000), c.agent.nstep,
+                                   c.agent.discount)
+        self.rng = np.random.default_rng(c.seed + 1)  # replay sampling
+        self.place_rng = np.random.default_rng(c.seed + 2)  # training placements
+        self.episode, self.global_step, self.history = 0, 0, []
+        self.examples: dict[str, dict] = {}
+        self._writer = None
+
+    # -------------------------------------------------------------------------------------------- features
+    def base_action(self, t: int) -> np.ndarray:
+        return self.demo_actions[min(t, len(self.demo_actions) - 1)]
+
+    def _blocks_of(self, obs: list[dict], actions: np.ndarray, image_feats) -> dict[str, np.ndarray]:
+        base = np.stack([self.base_action(t) for t in range(len(obs))])
+        return self.features.blocks(
+            np.stack([o["image"] for o in obs]) if image_feats is None and "image" in self.features.inputs else None,
+            np.stack([o["tactile"] for o in obs]), np.stack([o["hand_joints"] for o in obs]),
+            np.stack([o["arm_pose"] for o in obs]), base, image_feats)
+
+    def reward_features_of(self, obs: list[dict], image_feats) -> np.ndarray:
+        kinds = self.config.reward_features.split("+")
+        parts = []
+        if "image" in kinds:
+            parts.append(_l2(image_feats))
+        if "tactile" in kinds:
+            parts.append(_l2(self.features.tactile_features(np.stack([o["tactile"] for o in obs]))))
+        return np.concatenate(parts, axis=-1)
+
+    def policy_vector(self, obs: dict, t: int) -> tuple[np.ndarray, np.ndarray | None]:
+        img = self.features.image_features(obs["image"][None]) if self.features.image_encoder is not None else None
+        blk = self.features.blocks(None, obs["tactile"][None], obs["hand_joints"][None], obs["arm_pose"][None],
+                                   self.base_action(t)[None], img)
+        return self.features.vector(blk)[0], (img[0] if img is not None else None)
+
+    # -------------------------------------------------------------------------------------------- episodes
+    def run_episode(self, train: bool = True, video: bool = False) -> dict:
+        c, env = self.config, self.env
+        placement = self.task.sample_placement(self.place_rng)
+        obs, info = env.reset(seed=c.seed * 1_000_003 + self.episode, options={"placement": placement})
+        self.agent.episode_start()
+        vec, img = self.policy_vector(obs, 0)
+        vecs, imgs, offsets, obs_list, frames = [vec], [img], [], [obs], []
+        if video:
+            frames.append(env.render())
+        metrics: dict[str, float] = {}
+        for t in range(self.task.config.episode_length):
+            out = self.agent.act(vec, self.global_step, eval_mode=not train)
+            base = self.base_action(t)
+            action = compose_action(base, out, self.scale, self.mask, self.low, self.high)
+            offsets.append(executed_offset(base, action, out, self.scale, self.mask))
+            obs, _, _, truncated, info = env.step(action)
+            vec, img = self.policy_vector(obs, t + 1)
+            vecs.append(vec)
+            imgs.append(img)
+            obs_list.append(obs)
+            if video:
+                frames.append(env.render())
+            if train:
+                self.global_step += 1
+                if self.global_step >= c.agent.seed_steps and len(self.buffer) >= c.agent.batch_size:
+                    metrics = self.agent.update(self.buffer.sample(c.agent.batch_size, self.rng),
+                                                self.global_step) or metrics
+            if truncated:
+                break
+        image_feats = np.stack(imgs) if imgs[0] is not None else None
+        rewards, rinfo = self.rewarder(self.reward_features_of(obs_list[1:], image_feats[1:] if image_feats is not None
+                                                               else None))
+        if train:
+            self.buffer.add_episode(np.stack(vecs), np.stack(offsets), rewards, terminated=False)
+        success = bool(info["success"])
+        key = "success" if success else "failure"
+        self.examples[key] = {"cost": rinfo["cost"].tolist(), "plan": rinfo["plan"].tolist(),
+                              "episode": self.episode, "reward": float(rewards.sum())}
+        return {"episode": self.episode, "step": self.global_step, "reward": float(rewards.sum()),
+                "success": success, "placement": [placement.x, placement.y, placement.yaw],
+                "frames": frames, **{k: float(v) for k, v in metrics.items()}}
+
+    # -------------------------------------------------------------------------------------------- state
+    def state_dict(self) -> dict:
+        return {"agent": self.agent.state_dict(), "buffer": self.buffer.state_dict(),
+                "rewarder": self.rewarder.state_dict(), "features": self.features.state_dict(),
+                "rng": self.rng.bit_generator.state, "place_rng": self.place_rng.bit_generator.state,
+                "episode": self.episode, "global_step": self.global_step, "history": self.history,
+                "examples": self.examples, "config": self.config.to_dict()}
+
+    def load_state_dict(self, s: dict) -> None:
+        if s["config"] != self.config.to_dict():
+            raise ValueError(f"{self.run_dir / CHECKPOINT}: the checkpoint was written with other settings; "
+                             "resume with the run's own config.json")
+        self.agent.load_state_dict(s["agent"])
+        self.buffer.load_state_dict(s["buffer"])
+        self.rewarder.load_state_dict(s["rewarder"])
+        self.features.load_stats(s["features"])
+        self.rng.bit_generator.state = s["rng"]
+        self.place_rng.bit_generator.state = s["place_rng"]
+        self.episode, self.global_step = s["episode"], s["global_step"]
+        self.history, self.examples = s["history"], s["examples"]
+
+    def save(self) -> None:
+        _atomic_torch_save(self.state_dict(), self.run_dir / CHECKPOINT)
+
+    def writer(self):
+        if self._writer is None:
+            try:
+                from torch.utils.tensorboard import SummaryWriter
+
+                self._writer = SummaryWriter(str(self.run_dir / "tensorboard"))
+            except ImportError:  # tensorboard not installed: scalars are still in history.json
+                self._writer = False
+        return self._writer or None
+
+    # -------------------------------------------------------------------------------------------- loop
+    def train(self, progress: bool = True, max_episodes: int | None = None) -> dict:
+        """Train until ``config.steps`` env steps (or ``max_episodes`` more episodes, for tests)."""
+        from tqdm.auto import tqdm
+
+        from ..data.video import write_video
+
+        c = self.config
+        t0 = time.perf_counter()
+        bar = tqdm(total=c.steps, initial=self.global_step, disable=not progress, desc=f"TAVI {c.task}", unit="step")
+        done_here = 0
+        while self.global_step < c.steps and (max_episodes is None or done_here < max_episodes):
+            video = c.video_every > 0 and self.episode % c.video_every == 0
+            ep = self.run_episode(train=True, video=video)
+            frames = ep.pop("frames")
+            if video:
+                write_video(frames, self.run_dir / "videos" / f"episode_{self.episode:04d}.mp4")
+            self.history.append(ep)
+            bar.update(ep["step"] - bar.n)
+            bar.set_postfix(episode=self.episode, reward=f"{ep['reward']:.2f}", success=ep["success"])
+            w = self.writer()
+            if w:
+                for k, v in ep.items():
+                    if isinstance(v, (int, float, bool)) and k not in ("episode", "step"):
+                        w.add_scalar(f"train/{k}", float(v), ep["step"])
+            log.info("episode %d step %d reward %.3f success %s", self.episode, ep["step"], ep["reward"],
+                     ep["success"])
+            self.episode += 1
+            done_here += 1
+            self.save()
+        bar.close()
+        if self._writer:
+            self._writer.flush()
+        return {"episodes": self.episode, "env_steps": self.global_step, "wall_s": time.perf_counter() - t0}
+
+
+def train_tavi(config: TrainConfig, run_dir: str | os.PathLike, resume: bool = False, progress: bool = True,
+               max_episodes: int | None = None) -> TaviTrainer:
+    """Train (or continue a run) and return the trainer; the run directory holds config, checkpoint, videos."""
+    run_dir = Path(run_dir)
+    ckpt = run_dir / CHECKPOINT
+    if resume:
+        if not ckpt.is_file():
+            raise ValueError(f"cannot resume: {ckpt} does not exist")
+        saved = json.loads((run_dir / "config.json").read_text())
+        config = TrainConfig.from_dict(saved)
+    trainer = TaviTrainer(config, run_dir)
+    if resume:
+        trainer.load_state_dict(torch.load(ckpt, weights_only=False))
+        log.info("resumed %s at episode %d, step %d", run_dir, trainer.episode, trainer.global_step)
+    else:
+        from ..pipeline import write_json
+
+        write_json(config.to_dict(), run_dir / "config.json")
+    trainer.train(progress=progress, max_episodes=max_episodes)
+    return trainer

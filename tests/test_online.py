@@ -1,0 +1,76 @@
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from tavi.encoders.encoder import Encoder, save_encoder
+from tavi.learner.drqv2 import DrQv2Config
+from tavi.learner.online import TrainConfig, train_tavi
+from tavi.learner.policy import ResidualPolicy
+
+SMALL = DrQv2Config(seed_steps=60, ou_steps=60, batch_size=32, hidden_dim=32, feature_dim=16)
+
+
+@pytest.fixture(scope="module")
+def image_encoder(tmp_path_factory):
+    torch.manual_seed(0)
+    path = tmp_path_factory.mktemp("enc") / "image.pt"
+    save_encoder(Encoder({"modality": "image", "backbone": "small_cnn", "image_size": 84, "out_dim": 16}), path)
+    return str(path)
+
+
+def _cfg(enc, **kw):
+    kw = {"video_every": 0, **kw}
+    return TrainConfig(task="peg_insertion", steps=10_000, image_encoder=enc, agent=SMALL, **kw)
+
+
+def test_smoke_training_run_writes_a_loadable_run(image_encoder, tmp_path):
+    tr = train_tavi(_cfg(image_encoder, video_every=1), tmp_path / "run", progress=False, max_episodes=2)
+    assert tr.episode == 2 and tr.global_step == 2 * 88
+    assert len(tr.buffer) == 2 * 88
+    assert (tmp_path / "run" / "checkpoint.pt").is_file()
+    assert (tmp_path / "run" / "videos" / "episode_0000.mp4").stat().st_size > 0
+    cfg = json.loads((tmp_path / "run" / "config.json").read_text())
+    assert cfg["task"] == "peg_insertion"
+    # rewards: the first episode's matched rewards sum to -10, the scale is then frozen
+    assert tr.history[0]["reward"] == pytest.approx(-10.0)
+    assert tr.rewarder.scale is not None
+    policy = ResidualPolicy(tmp_path / "run")
+    obs = tr.env.reset(seed=0)[0]
+    a = policy.act(obs, 0)
+    assert a.shape == (23,) and np.isfinite(a).all()
+
+
+def test_resume_continues_exactly(image_encoder, tmp_path):
+    full = train_tavi(_cfg(image_encoder), tmp_path / "full", progress=False, max_episodes=3)
+    part = train_tavi(_cfg(image_encoder), tmp_path / "part", progress=False, max_episodes=2)
+    del part  # the "killed" run
+    resumed = train_tavi(None, tmp_path / "part", resume=True, progress=False, max_episodes=1)
+    assert resumed.episode == 3 and resumed.global_step == full.global_step
+    assert [h["reward"] for h in resumed.history] == pytest.approx([h["reward"] for h in full.history])
+    for p, q in zip(full.agent.actor.parameters(), resumed.agent.actor.parameters()):
+        torch.testing.assert_close(p, q)
+
+
+def test_bad_settings_are_clear(image_encoder, tmp_path):
+    with pytest.raises(ValueError, match="unknown task"):
+        TrainConfig(task="juggling", image_encoder=image_encoder)
+    with pytest.raises(ValueError, match="image encoder"):
+        TrainConfig(task="peg_insertion")
+    with pytest.raises(ValueError, match="not found"):
+        TrainConfig(task="peg_insertion", image_encoder=str(tmp_path / "missing.pt"))
+    with pytest.raises(ValueError, match="reward_features"):
+        TrainConfig(task="peg_insertion", image_encoder=image_encoder, reward_features="sound")
+    with pytest.raises(ValueError, match="cannot resume"):
+        train_tavi(None, tmp_path / "nothing", resume=True)
+    with pytest.raises(ValueError, match="not a TAVI run"):
+        ResidualPolicy(tmp_path)
+
+
+def test_tactile_only_policy_without_image_inputs(image_encoder, tmp_path):
+    # the paper's "tactile only" baseline: tactile + proprio policy, tactile reward -> no image encoder needed
+    cfg = TrainConfig(task="sponge_flipping", steps=10_000, policy_inputs=("tactile", "proprio", "base"),
+                      reward_features="tactile", video_every=0, agent=SMALL)
+    tr = train_tavi(cfg, tmp_path / "run", progress=False, max_episodes=1)
+    assert tr.agent.obs_dim == 45 + 23 + 23
