@@ -8,6 +8,8 @@ import logging
 import sys
 from pathlib import Path
 
+import numpy as np
+
 from .tasks import DEFAULT_TASK, TASK_NAMES
 
 
@@ -53,7 +55,15 @@ def cmd_eval(args) -> int:
         env = TaviEnv(args.task, render_image=False, render_mode="rgb_array" if args.video_dir else None)
         policy = OpenLoopPolicy(actions)
     else:
-        raise SystemExit(f"error: unknown policy {args.policy!r}; use 'expert' or 'openloop'")
+        from .learner.policy import ResidualPolicy
+
+        if not Path(args.policy).is_dir():
+            raise SystemExit(f"error: unknown policy {args.policy!r}; use 'expert', 'openloop' or a run directory")
+        policy = ResidualPolicy(args.policy)
+        if policy.task != args.task:
+            raise SystemExit(f"error: {args.policy} was trained on {policy.task!r}, not {args.task!r}")
+        env = TaviEnv(args.task, image_size=policy.config.image_size,
+                      render_mode="rgb_array" if args.video_dir else None)
     n_video = args.videos if args.video_dir else 0
     res, episodes = evaluate(env, policy, placements=args.placements, seed=args.seed, episodes=args.episodes,
                              video_episodes=n_video)
@@ -73,11 +83,34 @@ def cmd_eval(args) -> int:
     return 0
 
 
+def cmd_train(args) -> int:
+    from .learner.drqv2 import DrQv2Config
+    from .learner.online import TrainConfig, train_tavi
+
+    if args.resume:
+        trainer = train_tavi(None, args.out, resume=True)
+    else:
+        agent = DrQv2Config(**{k: v for k, v in (("lr", args.lr), ("batch_size", args.batch_size),
+                                                  ("seed_steps", args.seed_steps), ("ou_steps", args.ou_steps))
+                               if v is not None})
+        cfg = TrainConfig(task=args.task, steps=args.steps, seed=args.seed, image_encoder=args.image_encoder,
+                          tactile_encoder=args.tactile_encoder, policy_inputs=tuple(args.inputs.split(",")),
+                          reward_features=args.reward_features, episode_frames=args.episode_frames or None,
+                          expert_frames=args.expert_frames or None, video_every=args.video_every, agent=agent)
+        trainer = train_tavi(cfg, args.out)
+    h = trainer.history
+    last = h[-10:]
+    print(json.dumps({"run_dir": str(args.out), "episodes": trainer.episode, "env_steps": trainer.global_step,
+                      "last10_success": sum(e["success"] for e in last), "last10_reward": float(np.mean(
+                          [e["reward"] for e in last])) if last else None}))
+    return 0
+
+
 def cmd_run(args) -> int:
     from .pipeline import run_main
 
-    summary = run_main(task=args.task, out=args.out, seed=args.seed)
-    print(json.dumps(summary, indent=2))
+    res = run_main(task=args.task, out=args.out, seed=args.seed, quick=args.quick, steps=args.steps)
+    print(json.dumps({k: v for k, v in res.items() if k != "per_episode"}, indent=2))
     return 0
 
 
@@ -86,6 +119,19 @@ def cmd_bench(args) -> int:
         from .bench.sim import bench_sim
 
         res = bench_sim(task=args.task, episodes=args.episodes, image_size=args.image_size)
+    elif args.what == "preprocess":
+        from .bench.preprocess import bench_preprocess
+
+        res = bench_preprocess(duration_s=args.duration, image_size=args.image_size)
+    elif args.what == "learner":
+        import torch
+
+        from .learner.gym_train import train_gym
+
+        torch.set_num_threads(1)
+        res = train_gym(env_id=args.env, steps=args.steps, seed=args.seed)
+        if args.json:
+            res.pop("returns")
     else:  # argparse restricts the choices
         raise SystemExit(f"error: unknown benchmark {args.what!r}")
     print(json.dumps(res) if args.json else json.dumps(res, indent=2))
@@ -108,7 +154,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     e = sub.add_parser("eval", help="evaluate a policy at the evaluation or random placements")
     _add_task(e)
-    e.add_argument("--policy", required=True, help="openloop | expert")
+    e.add_argument("--policy", required=True, help="openloop | expert | a training run directory")
     e.add_argument("--demo", help="demo.h5 to replay (openloop; default: record the nominal expert demo)")
     e.add_argument("--placements", choices=("eval", "random"), default="eval")
     e.add_argument("--seed", type=int, default=0)
@@ -119,19 +165,53 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--json", action="store_true", help="print one JSON object")
     e.set_defaults(func=cmd_eval)
 
+    t = sub.add_parser("train", help="online TAVI training (residual RL with the OT reward) in simulation")
+    _add_task(t)
+    t.add_argument("--out", required=True, help="run directory (config, checkpoint, videos, tensorboard)")
+    t.add_argument("--resume", action="store_true", help="continue the run in --out where it stopped")
+    t.add_argument("--steps", type=int, default=10_000)
+    t.add_argument("--seed", type=int, default=0)
+    t.add_argument("--image-encoder", help="frozen image encoder file (tavi encoder train)")
+    t.add_argument("--tactile-encoder", help="frozen tactile encoder file; default: per-pad force sums")
+    t.add_argument("--inputs", default="image,tactile,proprio,base",
+                   help="policy inputs, comma separated subset of image,tactile,proprio,base")
+    t.add_argument("--reward-features", default="image", choices=("image", "tactile", "image+tactile"))
+    t.add_argument("--episode-frames", type=int, default=10, help="last N episode frames matched (0: all)")
+    t.add_argument("--expert-frames", type=int, default=1, help="against the last K expert frames (0: all)")
+    t.add_argument("--video-every", type=int, default=25, help="write a video every N episodes (0: never)")
+    t.add_argument("--lr", type=float)
+    t.add_argument("--batch-size", type=int)
+    t.add_argument("--seed-steps", type=int)
+    t.add_argument("--ou-steps", type=int)
+    t.set_defaults(func=cmd_train)
+
     r = sub.add_parser("run", help="the main job: demo, replay, evaluation, summary")
     _add_task(r)
     r.add_argument("--out", default="runs/default")
     r.add_argument("--seed", type=int, default=0)
+    r.add_argument("--quick", action="store_true", help="tiny sizes: checks the pipeline in well under a minute")
+    r.add_argument("--steps", type=int, help="online training env steps (default 10000; 300 with --quick)")
     r.set_defaults(func=cmd_run)
 
     b = sub.add_parser("bench", help="benchmarks")
-    b.add_argument("what", choices=("sim",))
+    b.add_argument("what", choices=("sim", "preprocess", "learner"))
     _add_task(b)
     b.add_argument("--episodes", type=int, default=3)
     b.add_argument("--image-size", type=int, default=84)
+    b.add_argument("--duration", type=float, default=120.0, help="preprocess: recording length, s")
+    b.add_argument("--env", default="Pendulum-v1", help="learner: a Gymnasium env with Box spaces")
+    b.add_argument("--steps", type=int, default=20_000, help="learner: env steps")
+    b.add_argument("--seed", type=int, default=0)
     b.add_argument("--json", action="store_true")
     b.set_defaults(func=cmd_bench)
+
+    from .data.cli import add_data_commands
+
+    add_data_commands(sub)
+
+    from .encoders.cli import add_encoder_commands
+
+    add_encoder_commands(sub)
     return p
 
 

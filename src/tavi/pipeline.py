@@ -1,9 +1,4 @@
-"""The main job (``tavi run`` / ``make run``).
-
-For now it records the expert demonstration of a task in simulation, replays its actions open loop at the same
-placement, and writes the demonstration, videos and a summary into a run directory. Later stages of the paper's
-pipeline (encoders, OT reward, residual RL) plug in after the demonstration.
-"""
+"""The main job (``tavi run`` / ``make run``): the paper's whole method on one simulated task."""
 
 from __future__ import annotations
 
@@ -18,7 +13,7 @@ import numpy as np
 
 from .data import record_demo, save_demo, write_video
 from .envs import TaviEnv
-from .evaluation import OpenLoopPolicy, evaluate, run_episode
+from .evaluation import OpenLoopPolicy, evaluate
 from .tasks import DEFAULT_TASK
 
 log = logging.getLogger(__name__)
@@ -37,37 +32,75 @@ def write_json(obj, path: str | os.PathLike) -> Path:
 
 
 def run_main(task: str = DEFAULT_TASK, out: str | os.PathLike = "runs/default", seed: int = 0,
-             evaluate_openloop: bool = True) -> dict:
-    """Record the expert demo, replay it open loop, evaluate the replay at the evaluation placements."""
+             quick: bool = False, steps: int | None = None, progress: bool = True) -> dict:
+    """The whole method on one task: expert demo → image encoder → online TAVI training → evaluation → report.
+
+    Args:
+        quick: tiny sizes (encoder and RL steps), to check that everything runs in well under a minute.
+        steps: env steps of online training (default 10 000, the paper's ~30-minute budget; 300 with ``quick``).
+
+    Writes into ``out``: ``demo.h5``/``demo.mp4``, ``encoders/``, ``train/`` (the training run), ``eval/`` videos,
+    ``results.json`` and ``report.html``.
+    """
+    from .encoders.cli import train_command
+    from .evaluation.report import write_report
+    from .learner.drqv2 import DrQv2Config
+    from .learner.online import TrainConfig, train_tavi
+    from .learner.policy import ResidualPolicy
+
     t0 = time.perf_counter()
     out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
     env = TaviEnv(task, render_mode="rgb_array")
+
+    # 1. the expert demonstration
     demo, frames = record_demo(env, seed=seed, video=True)
-    demo_path = save_demo(demo, out / "demo.h5")
+    save_demo(demo, out / "demo.h5")
     write_video(frames, out / "demo.mp4")
     log.info("recorded %s demonstration: %d steps, success=%s", task, len(demo), demo.metadata["success"])
 
-    replay_policy = OpenLoopPolicy(demo.actions)
-    replay = run_episode(env, replay_policy, placement=env.config.nominal, seed=seed, video=True)
-    write_video(replay.frames, out / "replay.mp4")
-    log.info("open-loop replay at the demonstration's placement: success=%s", replay.success)
-    summary = {
-        "task": task,
-        "seed": seed,
-        "demo": {"path": str(demo_path), "steps": len(demo), "success": demo.metadata["success"],
-                 "placement": demo.metadata["placement"]},
-        "replay_success": replay.success,
-        "videos": [str(out / "demo.mp4"), str(out / "replay.mp4")],
+    # 2. the image encoder (TAVI loss) on the task's demonstrations
+    enc_kwargs = {"demos": 4, "steps": 30} if quick else {}
+    enc = train_command(task, "image", "tavi", out=out / "encoders" / "image_tavi.pt", seed=seed,
+                        root=out / "encoders", progress=progress, **enc_kwargs)
+    t_enc = time.perf_counter() - t0
+
+    # 3. online residual RL with the OT reward
+    n_steps = steps if steps is not None else (300 if quick else 10_000)
+    agent = DrQv2Config(seed_steps=100, ou_steps=100, batch_size=64) if quick else DrQv2Config()
+    cfg = TrainConfig(task=task, steps=n_steps, seed=seed, image_encoder=enc["path"], agent=agent,
+                      video_every=0 if quick else 25)
+    trainer = train_tavi(cfg, out / "train", progress=progress)
+    t_train = time.perf_counter() - t0 - t_enc
+
+    # 4. evaluation at the 10 evaluation placements: TAVI against its open-loop base policy
+    policy = ResidualPolicy(out / "train")
+    eval_env = TaviEnv(task, image_size=cfg.image_size, render_mode="rgb_array")
+    tavi_res, eps = evaluate(eval_env, policy, placements="eval", seed=seed, video_episodes=2)
+    videos = [str(write_video(ep.frames, out / "eval" / f"tavi_{i:02d}.mp4")) for i, ep in enumerate(eps[:2])]
+    fast = TaviEnv(task, render_image=False)
+    base_res, _ = evaluate(fast, OpenLoopPolicy(demo.actions), placements="eval", seed=seed)
+    for e in (env, eval_env, fast):
+        e.close()
+
+    wall = time.perf_counter() - t0
+    results = {
+        "task": task, "method": "tavi", "seed": seed, "quick": quick,
+        "success_rate": tavi_res.success_rate, "base_success_rate": base_res.success_rate,
+        "successes": tavi_res.successes, "base_successes": base_res.successes, "episodes": tavi_res.episodes,
+        "env_steps": trainer.global_step, "train_episodes": trainer.episode,
+        "train_success_last20": float(np.mean([h["success"] for h in trainer.history[-20:]])),
+        "encoder": enc["path"], "wall_s": round(wall, 1), "encoder_s": round(t_enc, 1),
+        "train_s": round(t_train, 1),
+        "per_episode": {"tavi": tavi_res.per_episode, "openloop": base_res.per_episode},
     }
-    if evaluate_openloop:
-        env_fast = TaviEnv(task, render_image=False)
-        res, _ = evaluate(env_fast, replay_policy, placements="eval", seed=seed)
-        summary["openloop_eval"] = {"episodes": res.episodes, "successes": res.successes}
-        env_fast.close()
-    env.close()
-    summary["wall_s"] = round(time.perf_counter() - t0, 2)
-    write_json(summary, out / "summary.json")
-    return summary
+    write_json(results, out / "results.json")
+    table = {"TAVI": {"successes": tavi_res.successes, "episodes": tavi_res.episodes},
+             "open-loop base policy": {"successes": base_res.successes, "episodes": base_res.episodes}}
+    report_fields = {k: v for k, v in results.items() if k != "per_episode"}
+    write_report(out, {**report_fields, "table": table}, trainer.history, trainer.examples,
+                 video=videos[0] if videos else None)
+    return results
 
 
 def demo_actions(task: str, seed: int = 0) -> np.ndarray:
