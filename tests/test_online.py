@@ -27,8 +27,9 @@ def _cfg(enc, **kw):
 
 def test_smoke_training_run_writes_a_loadable_run(image_encoder, tmp_path):
     tr = train_tavi(_cfg(image_encoder, video_every=1), tmp_path / "run", progress=False, max_episodes=2)
-    assert tr.episode == 2 and tr.global_step == 2 * 88
-    assert len(tr.buffer) == 2 * 88
+    T = tr.task.config.episode_length
+    assert tr.episode == 2 and tr.global_step == 2 * T
+    assert len(tr.buffer) == 2 * T
     assert (tmp_path / "run" / "checkpoint.pt").is_file()
     assert (tmp_path / "run" / "videos" / "episode_0000.mp4").stat().st_size > 0
     cfg = json.loads((tmp_path / "run" / "config.json").read_text())

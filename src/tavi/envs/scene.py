@@ -19,9 +19,9 @@ class CameraConfig:
 
     width: int = 84
     height: int = 84
-    pos: tuple[float, float, float] = (0.32, -0.42, 0.36)
-    target: tuple[float, float, float] = (0.02, 0.0, 0.03)
-    fovy: float = 45.0
+    pos: tuple[float, float, float] = (0.26, -0.26, 0.27)
+    target: tuple[float, float, float] = (0.06, 0.02, 0.0)
+    fovy: float = 38.0
 
 
 def _camera_xml(cam: CameraConfig) -> str:

@@ -13,6 +13,9 @@ from typing import Protocol
 import numpy as np
 
 POLICY_INPUTS = ("image", "tactile", "proprio", "base")
+#: Optional extra block: the image features of the episode's first frame (where the object was before the hand
+#: reached it and occluded it).
+OPTIONAL_INPUTS = ("start",)
 
 
 class FeatureEncoder(Protocol):
@@ -43,10 +46,11 @@ class FeatureExtractor:
     stats: dict[str, tuple[np.ndarray, np.ndarray]] = field(default_factory=dict)
 
     def __post_init__(self):
-        bad = [i for i in self.inputs if i not in POLICY_INPUTS]
+        allowed = POLICY_INPUTS + OPTIONAL_INPUTS
+        bad = [i for i in self.inputs if i not in allowed]
         if bad or not self.inputs:
-            raise ValueError(f"policy inputs must be a non-empty subset of {POLICY_INPUTS}, got {self.inputs}")
-        if "image" in self.inputs and self.image_encoder is None:
+            raise ValueError(f"policy inputs must be a non-empty subset of {allowed}, got {self.inputs}")
+        if ("image" in self.inputs or "start" in self.inputs) and self.image_encoder is None:
             raise ValueError("the policy uses image features but no image encoder was given")
 
     # ---------------------------------------------------------------------------------------- raw blocks
@@ -60,11 +64,17 @@ class FeatureExtractor:
             return raw_tactile_features(tactile)
         return np.asarray(self.tactile_encoder.encode(np.asarray(tactile)), dtype=np.float32)
 
-    def blocks(self, images, tactile, hand_joints, arm_pose, base, image_feats=None) -> dict[str, np.ndarray]:
-        """Unnormalised blocks for N observations; pass ``image_feats`` to reuse already computed features."""
+    def blocks(self, images, tactile, hand_joints, arm_pose, base, image_feats=None,
+               start_feats=None) -> dict[str, np.ndarray]:
+        """Unnormalised blocks for N observations; pass ``image_feats`` to reuse already computed features and
+        ``start_feats`` (N, D) for the ``start`` block."""
         out = {}
+        if "image" in self.inputs or "start" in self.inputs:
+            feats = self.image_features(images) if image_feats is None else np.asarray(image_feats)
         if "image" in self.inputs:
-            out["image"] = self.image_features(images) if image_feats is None else np.asarray(image_feats)
+            out["image"] = feats
+        if "start" in self.inputs:
+            out["start"] = feats[:1].repeat(len(feats), 0) if start_feats is None else np.asarray(start_feats)
         if "tactile" in self.inputs:
             out["tactile"] = self.tactile_features(tactile)
         if "proprio" in self.inputs:

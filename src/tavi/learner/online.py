@@ -152,6 +152,7 @@ class TaviTrainer:
         self.rng = np.random.default_rng(c.seed + 1)  # replay sampling
         self.place_rng = np.random.default_rng(c.seed + 2)  # training placements
         self.episode, self.global_step, self.history = 0, 0, []
+        self._start_feats = None
         self.examples: dict[str, dict] = {}
         self._writer = None
 
@@ -162,7 +163,7 @@ class TaviTrainer:
     def _blocks_of(self, obs: list[dict], actions: np.ndarray, image_feats) -> dict[str, np.ndarray]:
         base = np.stack([self.base_action(t) for t in range(len(obs))])
         return self.features.blocks(
-            np.stack([o["image"] for o in obs]) if image_feats is None and "image" in self.features.inputs else None,
+            np.stack([o["image"] for o in obs]) if image_feats is None and self.features.image_encoder else None,
             np.stack([o["tactile"] for o in obs]), np.stack([o["hand_joints"] for o in obs]),
             np.stack([o["arm_pose"] for o in obs]), base, image_feats)
 
@@ -176,9 +177,12 @@ class TaviTrainer:
         return np.concatenate(parts, axis=-1)
 
     def policy_vector(self, obs: dict, t: int) -> tuple[np.ndarray, np.ndarray | None]:
+        """Policy input for the observation at step ``t`` (step 0 starts an episode), and its image features."""
         img = self.features.image_features(obs["image"][None]) if self.features.image_encoder is not None else None
+        if t == 0:
+            self._start_feats = img
         blk = self.features.blocks(None, obs["tactile"][None], obs["hand_joints"][None], obs["arm_pose"][None],
-                                   self.base_action(t)[None], img)
+                                   self.base_action(t)[None], img, self._start_feats)
         return self.features.vector(blk)[0], (img[0] if img is not None else None)
 
     # -------------------------------------------------------------------------------------------- episodes

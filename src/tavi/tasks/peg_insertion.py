@@ -23,6 +23,7 @@ GRASP_POINT = np.array([0.07, 0.0, 0.0])  # palm frame: 7 cm palmar of the knuck
 GRASP_HEIGHT = 0.05
 CARRY_HEIGHT = 0.17
 RELEASE_HEIGHT = 0.10
+RETRACT_HEIGHT = 0.32
 
 PEG_RADIUS = 0.015
 PEG_HALF_HEIGHT = 0.045
@@ -90,6 +91,7 @@ class PegInsertion(Task):
             (7.2, CLOSED, (*cup, RELEASE_HEIGHT)),
             (7.7, OPEN, (*cup, RELEASE_HEIGHT)),
             (8.2, OPEN, (*cup, RELEASE_HEIGHT + 0.05)),
+            (9.0, OPEN, (*cup, RETRACT_HEIGHT)),  # hand out of the camera's view: the last frames show the result
         ]
         times = np.array([k[0] for k in keys])
         actions = np.array(
@@ -112,7 +114,7 @@ NOMINAL = Placement(0.06, -0.08)
 CONFIG = TaskConfig(
     name="peg_insertion",
     description="Pick up a peg and put it into a cup that stays at a fixed place.",
-    episode_length=88,
+    episode_length=95,
     nominal=NOMINAL,
     train_placements=PlacementRange(dx=(-0.05, 0.05), dy=(-0.05, 0.05), min_offset=0.02),
     eval_placements=tuple(Placement(NOMINAL.x + dx, NOMINAL.y + dy, 0.0) for dx, dy, _ in _ring((0.03, 0.045))),

@@ -27,6 +27,7 @@ GRASP_HEIGHT = 0.016
 LIFT_HEIGHT = 0.10
 ROLL = -np.pi / 2  # index side down, so the palm stays clear of the table
 PLACE_HEIGHT = SPONGE_HALF[1] + 0.0035
+RETRACT_HEIGHT = 0.32
 
 
 
@@ -74,6 +75,7 @@ class SpongeFlipping(Task):
             (6.4, PINCHED, (*c, PLACE_HEIGHT), ROLL),
             (7.0, OPEN, (*c, PLACE_HEIGHT), ROLL),
             (7.8, OPEN, (*c, PLACE_HEIGHT + 0.05), ROLL),
+            (8.6, OPEN, (*c, RETRACT_HEIGHT), ROLL),  # hand out of the camera's view: the last frames show the sponge
         ]
         times = np.array([k[0] for k in keys])
         actions = np.array(
@@ -104,7 +106,7 @@ _EVAL_OFFSETS = tuple(
 CONFIG = TaskConfig(
     name="sponge_flipping",
     description="A sponge lying flat on the table must end balanced on its side.",
-    episode_length=85,
+    episode_length=95,
     nominal=NOMINAL,
     train_placements=PlacementRange(dx=(-0.04, 0.04), dy=(-0.04, 0.04), dyaw=(-0.17, 0.17), min_offset=0.015),
     eval_placements=tuple(Placement(NOMINAL.x + dx, NOMINAL.y + dy, NOMINAL.yaw + dyaw) for dx, dy, dyaw in _EVAL_OFFSETS),
