@@ -3,6 +3,8 @@ PYTHON ?= python3
 VENV ?= .venv
 PY := $(VENV)/bin/python
 TASK ?= sponge_flipping
+# CPU wheel by default; GPU users can override, e.g. make setup TORCH_SPEC="torch==2.13.0+cu128"
+TORCH_SPEC ?= torch==2.13.0
 export MUJOCO_GL ?= egl
 
 .PHONY: setup run test bench clean
@@ -10,6 +12,7 @@ export MUJOCO_GL ?= egl
 $(VENV)/.installed: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip
+	$(PY) -m pip install -q "$(TORCH_SPEC)"
 	$(PY) -m pip install -q -e ".[dev]"
 	touch $@
 

@@ -11,6 +11,7 @@ import pytest
 from tavi.data import RecordingRates, load_demo, record_demo, save_demo
 from tavi.data.demo import FORMAT_VERSION, Demo, DemoFormatError, Stream, open_demo
 from tavi.envs import TaviEnv
+from tavi.tasks import make_task
 from tavi.evaluation.evaluate import run_episode
 from tavi.evaluation.policies import ExpertPolicy
 
@@ -30,7 +31,7 @@ def sponge():
 
 def test_streams_have_their_own_rates(sponge):
     demo, _ = sponge
-    length = 8.5
+    length = make_task("sponge_flipping").config.episode_length / 10
     for name, rate in RATES.items():
         s = demo.streams[name]
         assert s.nominal_rate_hz == rate
@@ -59,7 +60,7 @@ def test_recording_does_not_change_the_physics_and_matches_env_observations(spon
         np.testing.assert_allclose(s.timestamps[rows], np.arange(len(plain.observations)) * 0.1, atol=1e-9)
         np.testing.assert_array_equal(s.data[rows], np.stack([o[key] for o in plain.observations]), err_msg=name)
     # commands are stamped when sent, one per control step
-    np.testing.assert_allclose(demo.action_timestamps, np.arange(85) * 0.1, atol=1e-9)
+    np.testing.assert_allclose(demo.action_timestamps, np.arange(make_task("sponge_flipping").config.episode_length) * 0.1, atol=1e-9)
     np.testing.assert_array_equal(demo.streams["hand_commanded"].data, demo.actions[:, :16])
     np.testing.assert_array_equal(demo.streams["arm_commanded"].data, demo.actions[:, 16:])
 

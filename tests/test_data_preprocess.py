@@ -7,6 +7,7 @@ import json
 import numpy as np
 import pytest
 
+from tavi.tasks import make_task
 from tavi.cli import main
 from tavi.data import record_demo, save_demo
 from tavi.data.demo import Demo, DemoFormatError, Stream
@@ -165,12 +166,13 @@ def test_sim_tuples_equal_the_env_observations(sim_demos, tmp_path):
     preprocess(sim_demos["sponge_flipping"], tmp_path / "all.h5", PreprocessConfig(drop_still=False))
     a = load_aligned(tmp_path / "all.h5")[0]
     obs = sim_demos["plain"].observations
-    assert len(a) == len(obs) == 86
+    T = make_task("sponge_flipping").config.episode_length
+    assert len(a) == len(obs) == T + 1
     for key in ("hand_joints", "arm_pose", "tactile", "image"):
         np.testing.assert_array_equal(getattr(a, key), np.stack([o[key] for o in obs]), err_msg=key)
     actions = np.asarray(sim_demos["plain"].actions, np.float32)
-    np.testing.assert_array_equal(a.action[:85], actions)
-    np.testing.assert_array_equal(a.action[85], actions[-1])
+    np.testing.assert_array_equal(a.action[:T], actions)
+    np.testing.assert_array_equal(a.action[T], actions[-1])
 
 
 def test_preprocess_cli_json(sim_demos, tmp_path, capsys):
@@ -179,12 +181,13 @@ def test_preprocess_cli_json(sim_demos, tmp_path, capsys):
     res = json.loads(capsys.readouterr().out)
     kept = res["kept_per_demo"]
     assert set(kept) == {"sponge_flipping", "peg_insertion"}
-    assert res["grid_per_demo"] == {"sponge_flipping": 86, "peg_insertion": 89}
+    lengths = {t: make_task(t).config.episode_length for t in ("sponge_flipping", "peg_insertion")}
+    assert res["grid_per_demo"] == {t: n + 1 for t, n in lengths.items()}
     for name, k in kept.items():
         assert 30 < k < res["grid_per_demo"][name]  # still steps dropped, most kept
     demos = {d.name: d for d in load_aligned(tmp_path / "o.h5")}
     d = demos["sponge_flipping"]
-    assert len(d) == kept["sponge_flipping"] and d.grid_index[0] == 0 and d.grid_index[-1] == 85
+    assert len(d) == kept["sponge_flipping"] and d.grid_index[0] == 0 and d.grid_index[-1] == lengths["sponge_flipping"]
     assert d.state.shape == (len(d), 23) and d.tactile.shape == (len(d), 15, 4, 4, 3)
     assert d.image.shape == (len(d), 32, 32, 3) and d.tactile_units == "N"
     # every dropped step moved less than the threshold since the previous kept one (path length)

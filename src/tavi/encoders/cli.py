@@ -1,0 +1,301 @@
+"""``tavi encoder train`` and ``tavi encoder eval``: thin wrappers over :mod:`tavi.encoders`."""
+
+from __future__ import annotations
+
+import json
+import logging
+from pathlib import Path
+
+import numpy as np
+
+log = logging.getLogger(__name__)
+
+DEFAULT_ROOT = Path("runs/encoders")
+#: Sizes of ``--quick`` runs (smoke tests of the commands, not meaningful encoders).
+QUICK = {"demos": 3, "steps": 30, "play_episodes": 4, "rollouts": 8}
+#: Image encoder losses (same as ``tavi.encoders.train.IMAGE_LOSSES``; repeated so that building the parser does
+#: not import torch).
+LOSSES = ("tavi", "contrastive", "joint", "byol", "bc")
+
+
+def _task_names():
+    from ..tasks import DEFAULT_TASK, TASK_NAMES
+
+    return DEFAULT_TASK, TASK_NAMES
+
+
+def load_or_collect_demos(task: str, n_extra: int, seed: int, cache_dir: Path, progress: bool = True):
+    """Task demos (expert + ``n_extra``), cached as ``cache_dir/demos_<task>_n<N>_s<seed>.npz``."""
+    from .data import DemoArrays, collect_task_demos
+
+    path = cache_dir / f"demos_{task}_n{n_extra}_s{seed}.npz"
+    if path.is_file():
+        with np.load(path) as z:
+            lengths = z["lengths"]
+            cuts = np.cumsum(lengths)[:-1]
+            parts = {k: np.split(z[k], cuts) for k in ("images", "hand_joints", "arm_pose", "actions", "tactile")}
+            return [DemoArrays(*(parts[k][i] for k in ("images", "hand_joints", "arm_pose", "actions", "tactile")),
+                               success=bool(z["success"][i])) for i in range(len(lengths))]
+    demos = collect_task_demos(task, n_extra=n_extra, seed=seed, progress=progress)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    np.savez(path, lengths=np.array([len(d) for d in demos]), success=np.array([d.success for d in demos]),
+             **{k: np.concatenate([getattr(d, k) for d in demos])
+                for k in ("images", "hand_joints", "arm_pose", "actions", "tactile")})
+    return demos
+
+
+def train_command(task: str, kind: str, loss: str, out: Path | None = None, demos: int = 19, steps: int = 1500,
+                  batch_size: int = 64, lr: float = 3e-4, temperature: float = 0.1, joint_weight: float = 20.0,
+                  k: int = 5, val_fraction: float = 0.1, seed: int = 0, threads: int | None = 1,
+                  max_minutes: float | None = None, logdir: Path | None = None, tactile_repr: str = "image",
+                  play_episodes: int = 40, play_steps: int = 42, weights: str | None = None,
+                  augment: bool = False, root: Path = DEFAULT_ROOT, progress: bool = True) -> dict:
+    """Train (or, for ``pretrained``, wrap) one encoder and save it; returns a summary dict."""
+    from .encoder import pretrained_resnet18_encoder, save_encoder
+    from .train import TrainConfig, train_image_encoder, train_tactile_encoder
+
+    name = f"{kind}_{loss}" if kind == "image" else f"tactile_byol_{tactile_repr}"
+    out = Path(out) if out else root / task / f"{name}.pt"
+    logdir = Path(logdir) if logdir else root / task / "tb" / name
+    cfg = TrainConfig(loss=loss, steps=steps, batch_size=batch_size, lr=lr, temperature=temperature,
+                      joint_weight=joint_weight, k=k, seed=seed, threads=threads, max_minutes=max_minutes,
+                      augment=augment)
+    if kind == "image":
+        if loss == "pretrained":
+            if not weights:
+                raise ValueError("--loss pretrained needs --weights FILE (an ImageNet resnet18 state_dict)")
+            enc = pretrained_resnet18_encoder(weights, task)
+        else:
+            from .data import split_by_demo
+
+            all_demos = load_or_collect_demos(task, demos, seed, root / task / "cache", progress)
+            train, val = split_by_demo(all_demos, val_fraction, seed)
+            enc, _ = train_image_encoder(train, cfg, val, task=task, logdir=logdir, progress=progress)
+    elif kind == "tactile":
+        if loss != "byol":
+            raise ValueError(f"tactile encoders are trained with BYOL (--loss byol), got --loss {loss}")
+        from .tactile import collect_play_data
+
+        play = collect_play_data(task, episodes=play_episodes, steps_per_episode=play_steps, seed=seed,
+                                 progress=progress)
+        enc, _ = train_tactile_encoder(play, cfg, repr_kind=tactile_repr, task=task, val_fraction=val_fraction,
+                                       logdir=logdir, progress=progress)
+    else:
+        raise ValueError(f"--kind must be image or tactile, got {kind!r}")
+    path = save_encoder(enc, out)
+    keys = ("modality", "backbone", "loss", "task", "out_dim", "train_seconds", "steps_done", "best_val",
+            "train_demos", "val_demos", "train_frames", "tactile_repr", "play_frames", "contact_fraction")
+    return {"path": str(path), "logdir": str(logdir), **{k: enc.config[k] for k in keys if k in enc.config}}
+
+
+def eval_command(task: str, encoders: list[str] | None = None, resnet_weights: str | None = None,
+                 rollouts: int = 100, seed: int = 1000, out: Path | None = None, train_missing: bool = False,
+                 train_kwargs: dict | None = None, references: bool = False, root: Path = DEFAULT_ROOT,
+                 progress: bool = True) -> list[dict]:
+    """Reward-quality rows for each encoder (see :mod:`tavi.encoders.reward_quality`); also writes
+    ``out/report.json`` and ``out/report.png``. ``references`` adds two reference rows: raw pixels and an
+    untrained (randomly initialised) small CNN."""
+    from .encoder import load_encoder, pretrained_resnet18_encoder
+    from .reward_quality import Rollouts, collect_rollouts, file_digest, plot_report, reward_quality
+    from .train import IMAGE_LOSSES
+
+    out = Path(out) if out else root / task / "eval"
+    paths = [Path(p) for p in encoders] if encoders else []
+    if not paths:
+        for loss in IMAGE_LOSSES:
+            p = root / task / f"image_{loss}.pt"
+            if not p.is_file() and train_missing:
+                train_command(task, "image", loss, out=p, root=root, progress=progress, **(train_kwargs or {}))
+            if p.is_file():
+                paths.append(p)
+        if (root / task / "image_pretrained.pt").is_file():  # made by `train --loss pretrained --weights FILE`
+            paths.append(root / task / "image_pretrained.pt")
+    if not paths and not resnet_weights:
+        raise ValueError(f"no encoders to evaluate: none under {root / task}; pass --encoders, --train-missing or "
+                         "--resnet-weights")
+    pretrained = pretrained_resnet18_encoder(resnet_weights, task) if resnet_weights else None  # fail early
+    rpath = out / f"rollouts_n{rollouts}_s{seed}.npz"
+    if rpath.is_file():
+        ro = Rollouts.load(rpath)
+    else:
+        ro = collect_rollouts(task, rollouts, seed=seed, progress=progress)
+        ro.save(rpath)
+    rows = []
+    for p in paths:
+        enc = load_encoder(p)
+        if enc.modality != "image":
+            raise ValueError(f"{p}: reward quality needs an image encoder, this is a {enc.modality} encoder")
+        m = reward_quality(enc, ro, key=file_digest(p), cache_dir=out / "features")
+        name = p.stem[len("image_"):] if p.stem.startswith("image_") else p.stem
+        rows.append({"encoder": name, "loss": enc.config.get("loss"), "path": str(p), **m})
+    if pretrained is not None:
+        m = reward_quality(pretrained, ro, key="resnet18_" + file_digest(resnet_weights), cache_dir=out / "features")
+        rows.append({"encoder": "pretrained", "path": str(resnet_weights), **m})
+    if references:
+        import torch
+
+        from .encoder import Encoder
+        from .reward_quality import PixelEncoder
+
+        rows.append({"encoder": "pixels", "path": None, **reward_quality(PixelEncoder(), ro)})
+        torch.manual_seed(0)
+        rnd = Encoder({"modality": "image", "backbone": "small_cnn", "loss": "random_init", "image_size": 84})
+        rows.append({"encoder": "random_init", "path": None, **reward_quality(rnd, ro)})
+    for r in rows:
+        r["task"] = task
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "report.json").write_text(json.dumps(rows, indent=2))
+    plot = plot_report(rows, out / "report.png", title=f"{task}: reward quality")
+    if plot:
+        for r in rows:
+            r["plot"] = str(plot)
+    return rows
+
+
+def _user_errors(fn):
+    """Missing user-supplied files are a clear one-line error, like ValueError in ``tavi.cli.main``."""
+    def wrapped(args) -> int:
+        try:
+            return fn(args)
+        except FileNotFoundError as e:
+            import sys
+
+            print(f"error: {e}", file=sys.stderr)
+            return 2
+    return wrapped
+
+
+@_user_errors
+def _cmd_train(args) -> int:
+    q = args.quick
+    res = train_command(
+        task=args.task, kind=args.kind, loss=args.loss, out=args.out,
+        demos=QUICK["demos"] if q else args.demos, steps=QUICK["steps"] if q else args.steps,
+        batch_size=args.batch_size, lr=args.lr, temperature=args.temperature, joint_weight=args.joint_weight,
+        k=args.k, val_fraction=args.val_fraction, seed=args.seed, threads=args.threads or None,
+        max_minutes=args.max_minutes, logdir=args.logdir, tactile_repr=args.tactile_repr,
+        play_episodes=QUICK["play_episodes"] if q else args.play_episodes, play_steps=args.play_steps,
+        weights=args.weights, augment=args.augment, root=Path(args.root), progress=not args.no_progress)
+    print(json.dumps(res) if args.json else json.dumps(res, indent=2))
+    return 0
+
+
+def tactile_eval_command(task: str, encoders: list[str] | None = None, episodes: int = 20, seed: int = 7,
+                         root: Path = DEFAULT_ROOT, progress: bool = True) -> list[dict]:
+    """Contact probe (:func:`tavi.encoders.tactile.contact_probe`) of tactile encoders on fresh play data (another
+    seed than training), with the raw 720-d vector as a reference row."""
+    from .encoder import load_encoder
+    from .tactile import collect_play_data, contact_probe
+
+    paths = [Path(p) for p in encoders] if encoders else sorted((root / task).glob("tactile_*.pt"))
+    if not paths:
+        raise ValueError(f"no tactile encoders to evaluate under {root / task}; pass --encoders")
+    play = collect_play_data(task, episodes=episodes, seed=seed, progress=progress)
+    rows = []
+    for p in paths:
+        enc = load_encoder(p)
+        if enc.modality != "tactile":
+            raise ValueError(f"{p}: not a tactile encoder")
+        rows.append({"task": task, "encoder": p.stem, **contact_probe(enc.encode(play.tactile), play)})
+    rows.append({"task": task, "encoder": "raw_720", **contact_probe(play.tactile.reshape(len(play.tactile), -1)
+                                                                     + 1e-6, play)})
+    return rows
+
+
+@_user_errors
+def _cmd_eval(args) -> int:
+    q = args.quick
+    if args.kind == "tactile":
+        rows = tactile_eval_command(args.task, args.encoders, episodes=5 if q else 20, root=Path(args.root),
+                                    progress=not args.no_progress)
+        print(json.dumps(rows) if args.json else "\n".join(
+            f"{r['task']:16s} {r['encoder']:22s} contact-set acc {r['contact_set_acc']:.3f}  pad acc "
+            f"{r['pad_acc']:.3f}  (no-contact baseline {r['majority_set_acc']:.3f})" for r in rows))
+        return 0
+    train_kwargs = {"demos": QUICK["demos"] if q else args.demos, "steps": QUICK["steps"] if q else args.steps,
+                    "seed": args.train_seed, "threads": args.threads or None}
+    rows = eval_command(task=args.task, encoders=args.encoders, resnet_weights=args.resnet_weights,
+                        rollouts=QUICK["rollouts"] if q else args.rollouts, seed=args.seed, out=args.out,
+                        train_missing=args.train_missing, train_kwargs=train_kwargs, references=args.references,
+                        root=Path(args.root),
+                        progress=not args.no_progress)
+    if args.json:
+        print(json.dumps(rows))
+    else:
+        for r in rows:
+            print(f"{r['task']:16s} {r['encoder']:12s} spearman {r['spearman']:+.3f}  "
+                  f"spearman_final {r['spearman_final']:+.3f}  auroc {r['auroc']:.3f}  "
+                  f"({r['successes']}/{r['rollouts']} successes)")
+    return 0
+
+
+def _cmd_bench(args) -> int:
+    from ..bench.encoders import bench_encode, bench_train
+
+    res = {"encode": bench_encode(args.image_size, args.repeats)}
+    if args.train:
+        res["train"] = bench_train(args.task, steps=args.steps)
+    print(json.dumps(res) if args.json else json.dumps(res, indent=2))
+    return 0
+
+
+def add_encoder_commands(subparsers) -> None:
+    """Register ``tavi encoder {train,eval}`` on the top-level CLI's subparsers."""
+    default_task, task_names = _task_names()
+    enc = subparsers.add_parser("encoder", help="train and evaluate image / tactile encoders")
+    sub = enc.add_subparsers(dest="encoder_command", required=True)
+
+    def common(p):
+        p.add_argument("--task", default=default_task, choices=task_names)
+        p.add_argument("--root", default=str(DEFAULT_ROOT), help="encoders live in ROOT/TASK/ (default %(default)s)")
+        p.add_argument("--threads", type=int, default=1, help="torch CPU threads (0: torch default)")
+        p.add_argument("--quick", action="store_true", help="tiny sizes, to check the command runs")
+        p.add_argument("--no-progress", action="store_true", help="no progress bars")
+        p.add_argument("--json", action="store_true", help="print JSON on one line")
+        p.add_argument("--demos", type=int, default=19, help="scripted demos besides the expert demo")
+        p.add_argument("--steps", type=int, default=1500, help="optimiser steps")
+
+    t = sub.add_parser("train", help="train one encoder on a task's data and save it")
+    common(t)
+    t.add_argument("--kind", choices=("image", "tactile"), default="image")
+    t.add_argument("--loss", choices=LOSSES + ("pretrained",), default="tavi",
+                   help="image: tavi|contrastive|joint|byol|bc|pretrained (needs --weights); tactile: byol")
+    t.add_argument("--out", type=Path, help="encoder file (default ROOT/TASK/KIND_LOSS.pt)")
+    t.add_argument("--logdir", type=Path, help="TensorBoard directory (default ROOT/TASK/tb/NAME)")
+    t.add_argument("--batch-size", type=int, default=64)
+    t.add_argument("--lr", type=float, default=3e-4)
+    t.add_argument("--temperature", type=float, default=0.1, help="InfoNCE temperature")
+    t.add_argument("--joint-weight", type=float, default=20.0, help="λ of the joint-change loss (tavi)")
+    t.add_argument("--k", type=int, default=5, help="time-contrastive offset in subsampled steps")
+    t.add_argument("--val-fraction", type=float, default=0.1, help="fraction of demos held out")
+    t.add_argument("--seed", type=int, default=0)
+    t.add_argument("--max-minutes", type=float, help="stop training after this wall time")
+    t.add_argument("--tactile-repr", choices=("image", "stack", "raw"), default="image")
+    t.add_argument("--play-episodes", type=int, default=40, help="tactile play episodes to collect")
+    t.add_argument("--play-steps", type=int, default=42, help="steps per play episode")
+    t.add_argument("--augment", action="store_true", help="random ±4 px image shifts (not for byol)")
+    t.add_argument("--weights", help="ImageNet resnet18 state_dict file (--loss pretrained)")
+    t.set_defaults(func=_cmd_train)
+
+    e = sub.add_parser("eval", help="offline reward-quality report of image encoders")
+    common(e)
+    e.add_argument("--encoders", nargs="*", help="encoder files (default: ROOT/TASK/image_<loss>.pt that exist)")
+    e.add_argument("--kind", choices=("image", "tactile"), default="image",
+                   help="image: reward-quality report; tactile: contact probe on fresh play data")
+    e.add_argument("--resnet-weights", help="also evaluate the ImageNet ResNet-18 from this state_dict file")
+    e.add_argument("--train-missing", action="store_true", help="first train the default encoders that are missing")
+    e.add_argument("--train-seed", type=int, default=0, help="seed of --train-missing training")
+    e.add_argument("--references", action="store_true", help="add reference rows: raw pixels, untrained CNN")
+    e.add_argument("--rollouts", type=int, default=100, help="perturbed expert rollouts")
+    e.add_argument("--seed", type=int, default=1000, help="seed of the rollouts")
+    e.add_argument("--out", type=Path, help="report directory (default ROOT/TASK/eval)")
+    e.set_defaults(func=_cmd_eval)
+
+    b = sub.add_parser("bench", help="encode latency on one core (and, with --train, TAVI training time)")
+    b.add_argument("--task", default=default_task, choices=task_names)
+    b.add_argument("--image-size", type=int, default=84)
+    b.add_argument("--repeats", type=int, default=200)
+    b.add_argument("--train", action="store_true", help="also time training the TAVI encoder (minutes)")
+    b.add_argument("--steps", type=int, default=1500)
+    b.add_argument("--json", action="store_true")
+    b.set_defaults(func=_cmd_bench)

@@ -1,0 +1,151 @@
+"""Task data for the image encoders: per-demonstration arrays and time-contrastive pairs.
+
+A dataset is a list of :class:`DemoArrays`, one per demonstration, so it can be fed from scripted rollouts
+(:func:`collect_task_demos`) or, later, from preprocessed recorded demonstrations. Frames are at the 10 Hz control
+rate. Pairs ``(t, t+k)`` never cross a demonstration boundary: the positive is clamped to the demo's last frame.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+
+import numpy as np
+from tqdm import tqdm
+
+log = logging.getLogger(__name__)
+
+#: Robot state used by the joint-change loss: 16 hand joints (rad), then palm position (m) and quaternion (w,x,y,z).
+STATE_DIM = 23
+
+
+@dataclass
+class DemoArrays:
+    """One demonstration as aligned arrays of T frames.
+
+    Attributes:
+        images: (T, H, W, 3) uint8 camera frames.
+        hand_joints: (T, 16) float32 measured joint angles, rad.
+        arm_pose: (T, 7) float32 palm position (m) and unit quaternion (w, x, y, z).
+        actions: (T, 23) float32 commanded targets; ``actions[t]`` is the command sent after seeing frame t (the
+            last frame, which has no command of its own, repeats the last command).
+        tactile: (T, 15, 4, 4, 3) float32 taxel forces in newtons, or None.
+        success: whether the demonstration achieved the task.
+    """
+
+    images: np.ndarray
+    hand_joints: np.ndarray
+    arm_pose: np.ndarray
+    actions: np.ndarray
+    tactile: np.ndarray | None = None
+    success: bool = True
+
+    def __post_init__(self):
+        T = len(self.images)
+        if self.images.ndim != 4 or self.images.shape[-1] != 3 or self.images.dtype != np.uint8:
+            raise ValueError(f"images must be (T, H, W, 3) uint8, got {self.images.shape} {self.images.dtype}")
+        for name, dim in (("hand_joints", 16), ("arm_pose", 7), ("actions", 23)):
+            a = getattr(self, name)
+            if a.shape != (T, dim):
+                raise ValueError(f"{name} must have shape ({T}, {dim}), got {a.shape}")
+        if self.tactile is not None and self.tactile.shape != (T, 15, 4, 4, 3):
+            raise ValueError(f"tactile must have shape ({T}, 15, 4, 4, 3), got {self.tactile.shape}")
+        if T < 2:
+            raise ValueError(f"a demonstration needs at least 2 frames, got {T}")
+
+    def __len__(self) -> int:
+        return len(self.images)
+
+    @property
+    def states(self) -> np.ndarray:
+        """(T, 23) float32 robot state s_t = hand joints ⊕ arm pose."""
+        return np.concatenate([self.hand_joints, self.arm_pose], axis=1).astype(np.float32)
+
+
+def demo_from_episode(ep) -> DemoArrays:
+    """Convert a recorded :class:`tavi.evaluation.Episode` (T+1 observations, T actions) to :class:`DemoArrays`."""
+    obs = ep.observations
+    if not obs or len(ep.actions) != len(obs) - 1:
+        raise ValueError("episode must be recorded (run_episode(..., record=True))")
+    acts = np.asarray(ep.actions, dtype=np.float32)
+    acts = np.concatenate([acts, acts[-1:]], axis=0)
+    return DemoArrays(
+        images=np.stack([o["image"] for o in obs]),
+        hand_joints=np.stack([o["hand_joints"] for o in obs]).astype(np.float32),
+        arm_pose=np.stack([o["arm_pose"] for o in obs]).astype(np.float32),
+        actions=acts,
+        tactile=np.stack([o["tactile"] for o in obs]).astype(np.float32),
+        success=bool(ep.success),
+    )
+
+
+def collect_task_demos(task: str, n_extra: int = 19, seed: int = 0, image_size: int = 84,
+                       progress: bool = True) -> list[DemoArrays]:
+    """The task's expert demonstration (nominal placement, ``seed``) plus ``n_extra`` scripted demonstrations at
+    placements drawn from the task's training distribution (seeded by ``seed``)."""
+    from ..envs import TaviEnv
+    from ..evaluation import ExpertPolicy, run_episode
+
+    env = TaviEnv(task, image_size=image_size)
+    policy = ExpertPolicy(env.task)
+    rng = np.random.default_rng(seed + 7919)
+    placements = [env.config.nominal] + [env.config.train_placements.sample(env.config.nominal, rng)
+                                         for _ in range(n_extra)]
+    demos = []
+    for i, p in enumerate(tqdm(placements, desc=f"{task} demos", disable=not progress, leave=False)):
+        ep = run_episode(env, policy, placement=p, seed=seed + i, record=True)
+        demos.append(demo_from_episode(ep))
+    env.close()
+    log.info("collected %d demos of %s (%d frames, %d successes)", len(demos), task,
+             sum(len(d) for d in demos), sum(d.success for d in demos))
+    return demos
+
+
+def split_by_demo(demos: list[DemoArrays], val_fraction: float = 0.1,
+                  seed: int = 0) -> tuple[list[DemoArrays], list[DemoArrays]]:
+    """Split demonstrations (never frames) into train and validation; demo 0 (the expert demo) stays in train.
+
+    With fewer than 3 demos, or ``val_fraction`` 0, the validation list is empty.
+    """
+    if not 0.0 <= val_fraction < 1.0:
+        raise ValueError(f"val_fraction must be in [0, 1), got {val_fraction}")
+    n_val = int(round(val_fraction * len(demos))) if len(demos) >= 3 else 0
+    if n_val == 0:
+        return list(demos), []
+    rest = np.random.default_rng(seed).permutation(np.arange(1, len(demos)))
+    val_idx = set(rest[:n_val].tolist())
+    return ([d for i, d in enumerate(demos) if i not in val_idx], [d for i, d in enumerate(demos) if i in val_idx])
+
+
+def time_contrastive_pairs(lengths: list[int], k: int = 5) -> np.ndarray:
+    """Positive pairs (t, t+k) as global frame indices into the concatenated demos.
+
+    For every demo of length T, anchors are t = 0 … T−2 and the positive is min(t + k, T − 1), so a pair never
+    leaves its demonstration.
+
+    Returns:
+        (P, 2) int64 array of [anchor, positive] global indices.
+    """
+    if k < 1:
+        raise ValueError(f"k must be at least 1, got {k}")
+    out, start = [], 0
+    for T in lengths:
+        t = np.arange(T - 1)
+        out.append(np.stack([start + t, start + np.minimum(t + k, T - 1)], axis=1))
+        start += T
+    return np.concatenate(out).astype(np.int64) if out else np.zeros((0, 2), np.int64)
+
+
+def joint_change_target(states: np.ndarray, pairs: np.ndarray) -> np.ndarray:
+    """s_{t+k} − s_t for each pair: (P, 23) float32 (hand rad, arm m and quaternion units)."""
+    return (states[pairs[:, 1]] - states[pairs[:, 0]]).astype(np.float32)
+
+
+def stack_demos(demos: list[DemoArrays]) -> dict[str, np.ndarray]:
+    """Concatenate demos frame-wise: images (N,H,W,3), states (N,23), actions (N,23), lengths (D,)."""
+    return {
+        "images": np.concatenate([d.images for d in demos]),
+        "states": np.concatenate([d.states for d in demos]),
+        "actions": np.concatenate([d.actions for d in demos]).astype(np.float32),
+        "lengths": np.array([len(d) for d in demos], dtype=np.int64),
+    }
