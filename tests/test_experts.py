@@ -7,7 +7,6 @@ import pytest
 
 from tavi.envs import TaviEnv
 from tavi.evaluation import ExpertPolicy, OpenLoopPolicy, evaluate, run_episode
-from tavi.robot.tactile import PAD_NAMES
 from tavi.tasks import Placement, make_task
 
 TASKS = ["sponge_flipping", "peg_insertion"]

@@ -5,13 +5,13 @@ from __future__ import annotations
 import json
 import logging
 import os
-import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
 
 from .data import record_demo, save_demo, write_video
+from .data.atomic import atomic_file
 from .envs import TaviEnv
 from .evaluation import OpenLoopPolicy, evaluate
 from .tasks import DEFAULT_TASK
@@ -22,12 +22,8 @@ log = logging.getLogger(__name__)
 def write_json(obj, path: str | os.PathLike) -> Path:
     """Write JSON atomically."""
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
-    with os.fdopen(fd, "w") as f:
-        json.dump(obj, f, indent=2)
-        f.write("\n")
-    os.replace(tmp, path)
+    with atomic_file(path) as tmp:
+        tmp.write_text(json.dumps(obj, indent=2) + "\n")
     return path
 
 

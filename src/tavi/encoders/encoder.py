@@ -8,8 +8,6 @@ settings and results), ``state_dict`` (the backbone's weights).
 from __future__ import annotations
 
 import logging
-import os
-import tempfile
 from pathlib import Path
 from typing import Any
 
@@ -17,6 +15,7 @@ import numpy as np
 import torch
 from torch import nn
 
+from ..data.atomic import atomic_file
 from .nets import PadStackCNN, RawMLP, SmallCNN, TactileImageCNN
 from .resnet import IMAGENET_MEAN, IMAGENET_STD, ResNet18
 from .tactile import REPR_SHAPES, tactile_representation
@@ -144,17 +143,10 @@ def scale_tactile(t: torch.Tensor, scale: torch.Tensor, kind: str) -> torch.Tens
 def save_encoder(encoder: Encoder, path: str | Path) -> Path:
     """Write the encoder (config + weights) atomically to ``path``."""
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
     payload = {"format": FORMAT, "version": VERSION, "config": _plain(encoder.config),
                "state_dict": {k: v.detach().cpu() for k, v in encoder.backbone.state_dict().items()}}
-    fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".tmp")
-    os.close(fd)
-    try:
+    with atomic_file(path) as tmp:
         torch.save(payload, tmp)
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.remove(tmp)
     return path
 
 
