@@ -3,7 +3,9 @@ PYTHON ?= python3
 VENV ?= .venv
 PY := $(VENV)/bin/python
 TASK ?= sponge_flipping
-# CPU wheel by default; GPU users can override, e.g. make setup TORCH_SPEC="torch==2.13.0+cu128"
+# Installed before the package so that its `torch>=2.1` requirement is already met. Where a CPU wheel of 2.13.0
+# lies in pip's local index (as on the project's machines) pip takes it; elsewhere pip takes PyPI's default build
+# (CUDA on Linux). Override for another build, e.g. make setup TORCH_SPEC="torch==2.14.1".
 TORCH_SPEC ?= torch==2.13.0
 export MUJOCO_GL ?= egl
 
@@ -27,6 +29,9 @@ test: setup
 bench: setup
 	$(VENV)/bin/tavi bench sim --task sponge_flipping --json
 	$(VENV)/bin/tavi bench sim --task peg_insertion --json
+	$(VENV)/bin/tavi bench preprocess --json
+	$(VENV)/bin/tavi encoder bench --json
+	$(VENV)/bin/tavi bench learner --env Pendulum-v1 --steps 20000 --json
 
 clean:
 	rm -rf $(VENV) runs
