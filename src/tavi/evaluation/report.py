@@ -43,10 +43,11 @@ def _plot_matrices(examples: dict[str, dict], path: Path) -> Path:
 
     keys = [k for k in ("success", "failure") if k in examples]
     fig, axes = plt.subplots(1, max(1, len(keys)), figsize=(4 * max(1, len(keys)), 3.2), squeeze=False)
+    vmax = max([1e-6] + [float(np.max(examples[k]["cost"])) for k in keys])  # one colour scale for both
     for ax, k in zip(axes[0], keys):
         c = np.asarray(examples[k]["cost"])
-        im = ax.imshow(c.T, aspect="auto", cmap="viridis", vmin=0, vmax=max(1e-6, float(c.max())))
-        ax.set(title=f"{k} (episode {examples[k]['episode']}, reward {examples[k]['reward']:.2f})",
+        im = ax.imshow(c.T, aspect="auto", cmap="viridis", vmin=0, vmax=vmax)
+        ax.set(title=f"{k}: episode {examples[k]['episode']}, mean cost {c.mean():.3f}",
                xlabel="matched episode frame", ylabel="expert frame")
         fig.colorbar(im, ax=ax, label="cosine distance")
     fig.tight_layout()
