@@ -15,6 +15,7 @@ import numpy as np
 import torch
 from torch import nn
 
+from .._device import pick_device
 from ..data.atomic import atomic_file
 from .nets import PadStackCNN, RawMLP, SmallCNN, TactileImageCNN
 from .resnet import IMAGENET_MEAN, IMAGENET_STD, ResNet18
@@ -34,7 +35,7 @@ class EncoderFileError(ValueError):
 
 def default_device() -> torch.device:
     """cuda if available, else cpu (chosen at run time)."""
-    return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    return pick_device()
 
 
 def build_backbone(config: dict[str, Any]) -> nn.Module:

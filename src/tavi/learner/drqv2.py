@@ -19,12 +19,7 @@ import numpy as np
 import torch
 from torch import nn
 
-
-def pick_device(requested: str | None = None) -> torch.device:
-    """``requested`` if given, else CUDA when available, else CPU."""
-    if requested:
-        return torch.device(requested)
-    return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+from .._device import pick_device
 
 
 @dataclass(frozen=True)
