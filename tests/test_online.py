@@ -75,3 +75,11 @@ def test_tactile_only_policy_without_image_inputs(image_encoder, tmp_path):
                       reward_features="tactile", video_every=0, agent=SMALL)
     tr = train_tavi(cfg, tmp_path / "run", progress=False, max_episodes=1)
     assert tr.agent.obs_dim == 45 + 23 + 23
+
+
+def test_residual_dims_override_the_task_mask(image_encoder, tmp_path):
+    tr = train_tavi(_cfg(image_encoder, residual_dims=(16, 17)), tmp_path / "run", progress=False, max_episodes=1)
+    assert np.flatnonzero(tr.mask).tolist() == [16, 17]
+    assert np.flatnonzero(tr.agent.mask_np).tolist() == [16, 17]
+    with pytest.raises(ValueError, match="residual_dims"):
+        _cfg(image_encoder, residual_dims=(22,))

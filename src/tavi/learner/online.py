@@ -59,6 +59,7 @@ class TrainConfig:
     reward_reg: float = 0.05
     image_size: int = 84
     video_every: int = 25
+    residual_dims: tuple[int, ...] | None = None  # override of the task's offset mask (ablations)
     torch_threads: int = 1
     agent: DrQv2Config = field(default_factory=DrQv2Config)
 
@@ -75,10 +76,15 @@ class TrainConfig:
         if self.steps < 1:
             raise ValueError(f"steps must be positive, got {self.steps}")
         self.policy_inputs = tuple(self.policy_inputs)
+        if self.residual_dims is not None:
+            self.residual_dims = tuple(int(d) for d in self.residual_dims)
+            if not self.residual_dims or any(not 0 <= d < 22 for d in self.residual_dims):
+                raise ValueError(f"residual_dims must be action dims in [0, 22), got {self.residual_dims}")
 
     def to_dict(self) -> dict:
         d = asdict(self)
         d["policy_inputs"] = list(self.policy_inputs)
+        d["residual_dims"] = None if self.residual_dims is None else list(self.residual_dims)
         return d
 
     @classmethod
@@ -124,6 +130,9 @@ class TaviTrainer:
         self.env = TaviEnv(self.task, image_size=c.image_size, render_mode="rgb_array")
         self.low, self.high = _action_bounds()
         self.mask = self.task.config.offset_mask.astype(np.float64)
+        if c.residual_dims is not None:
+            self.mask = np.zeros(23)
+            self.mask[list(c.residual_dims)] = 1.0
         self.scale = self.task.config.offset_scale.astype(np.float64)
         image_enc, tactile_enc = _load_encoder(c.image_encoder), _load_encoder(c.tactile_encoder)
         self.features = FeatureExtractor(image_enc, tactile_enc, c.policy_inputs)
