@@ -96,7 +96,9 @@ def cmd_train(args) -> int:
         cfg = TrainConfig(task=args.task, steps=args.steps, seed=args.seed, image_encoder=args.image_encoder,
                           tactile_encoder=args.tactile_encoder, policy_inputs=tuple(args.inputs.split(",")),
                           reward_features=args.reward_features, episode_frames=args.episode_frames or None,
-                          expert_frames=args.expert_frames or None, video_every=args.video_every, agent=agent)
+                          expert_frames=args.expert_frames or None, video_every=args.video_every, agent=agent,
+                          residual_dims=tuple(int(d) for d in args.residual_dims.split(",")) if args.residual_dims
+                          else None)
         trainer = train_tavi(cfg, args.out)
     h = trainer.history
     last = h[-10:]
@@ -179,6 +181,7 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--episode-frames", type=int, default=10, help="last N episode frames matched (0: all)")
     t.add_argument("--expert-frames", type=int, default=1, help="against the last K expert frames (0: all)")
     t.add_argument("--video-every", type=int, default=25, help="write a video every N episodes (0: never)")
+    t.add_argument("--residual-dims", help="comma-separated action dims the residual may change (default: the task's)")
     t.add_argument("--lr", type=float)
     t.add_argument("--batch-size", type=int)
     t.add_argument("--seed-steps", type=int)
