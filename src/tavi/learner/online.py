@@ -144,7 +144,7 @@ class TaviTrainer:
         obs = demo.observations
         self.expert_image_feats = self.features.image_features(np.stack([o["image"] for o in obs])) \
             if image_enc is not None else None
-        demo_blocks = self._blocks_of(obs, self.demo_actions, self.expert_image_feats)
+        demo_blocks = self._blocks_of(obs, self.expert_image_feats)
         self.features.fit(demo_blocks)
         self.rewarder = OTRewarder(self.reward_features_of(obs, self.expert_image_feats),
                                    RewardConfig(c.episode_frames, c.expert_frames, c.reward_reg))
@@ -163,7 +163,7 @@ class TaviTrainer:
     def base_action(self, t: int) -> np.ndarray:
         return self.demo_actions[min(t, len(self.demo_actions) - 1)]
 
-    def _blocks_of(self, obs: list[dict], actions: np.ndarray, image_feats) -> dict[str, np.ndarray]:
+    def _blocks_of(self, obs: list[dict], image_feats) -> dict[str, np.ndarray]:
         base = np.stack([self.base_action(t) for t in range(len(obs))])
         return self.features.blocks(
             np.stack([o["image"] for o in obs]) if image_feats is None and self.features.image_encoder else None,

@@ -10,6 +10,7 @@ import torch
 
 from ..tasks import Placement
 from .online import CHECKPOINT, TaviTrainer, TrainConfig
+from .residual import compose_action
 
 
 class ResidualPolicy:
@@ -35,8 +36,6 @@ class ResidualPolicy:
         pass
 
     def act(self, obs: dict, step: int) -> np.ndarray:
-        from .residual import compose_action
-
         tr = self.trainer
         vec, _ = tr.policy_vector(obs, step)
         out = tr.agent.act(vec, step, eval_mode=True)
