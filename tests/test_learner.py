@@ -146,3 +146,44 @@ def test_unused_quaternion_dim_must_be_masked():
     mask[22] = 1
     with pytest.raises(ValueError, match="dim 22"):
         compose_action(np.r_[np.zeros(19), 1, 0, 0, 0], np.zeros(23), np.ones(23), mask, LOW, HIGH)
+
+
+def test_mc_returns_by_hand_and_only_for_terminated_episodes():
+    buf = ReplayBuffer(2, 1, capacity=100, nstep=1, discount=0.5)
+    o, a, r = _episode(3)  # rewards 1, 2, 3
+    buf.add_episode(o, a, r, terminated=True)
+    o2, a2, r2 = _episode(2, start=100.0)
+    buf.add_episode(o2, a2, r2, terminated=False)
+    b = buf.sample(300, np.random.default_rng(3))
+    expect = {0: 1 + 0.5 * 2 + 0.25 * 3, 1: 2 + 0.5 * 3, 2: 3.0}
+    for ob, g in zip(b["obs"][:, 0], b["mc_return"]):
+        if ob < 100:
+            assert g == pytest.approx(expect[int(ob)])
+        else:  # truncated: the reward sum to the cut is not a return of the task
+            assert g == -np.inf
+
+
+def test_mc_target_takes_the_larger_of_td_and_mc():
+    agent = DrQv2Agent(3, 2, DrQv2Config(hidden_dim=8, feature_dim=4, mc_target=True))
+    b = {"next_obs": torch.randn(4, 3), "reward": torch.zeros(4), "discount": torch.zeros(4),
+         "mc_return": torch.tensor([5.0, -5.0, -np.inf, 0.5])}
+    t = agent.critic_target_value(b, step=0)[:, 0]
+    torch.testing.assert_close(t, torch.tensor([5.0, 0.0, 0.0, 0.5]))
+    plain = DrQv2Agent(3, 2, DrQv2Config(hidden_dim=8, feature_dim=4))
+    torch.testing.assert_close(plain.critic_target_value(b, step=0)[:, 0], torch.zeros(4))
+
+
+def test_held_noise_stays_for_its_steps_and_restarts_each_episode():
+    mask = np.array([1.0, 0.0, 1.0])
+    agent = DrQv2Agent(2, 3, DrQv2Config(hidden_dim=8, feature_dim=4, ou_steps=0, std_start=0.2, std_end=0.2,
+                                         noise_hold=3), mask=mask, seed=0)
+    obs = np.zeros(2)
+    mu = agent.actor(torch.zeros(1, 2))[0].detach().numpy()
+    noise = [agent.act(obs, step=t) - mu for t in range(6)]
+    assert np.allclose(noise[0], noise[1]) and np.allclose(noise[1], noise[2])
+    assert not np.allclose(noise[2], noise[3]) and np.allclose(noise[3], noise[5])
+    assert np.all(np.stack(noise)[:, 1] == 0)  # masked dims get no noise
+    agent.episode_start()
+    assert not np.allclose(agent.act(obs, step=6) - mu, noise[5])
+    with pytest.raises(ValueError, match="noise_hold"):
+        DrQv2Config(noise_hold=0)

@@ -83,3 +83,32 @@ def test_residual_dims_override_the_task_mask(image_encoder, tmp_path):
     assert np.flatnonzero(tr.agent.mask_np).tolist() == [16, 17]
     with pytest.raises(ValueError, match="residual_dims"):
         _cfg(image_encoder, residual_dims=(22,))
+
+
+def test_finite_horizon_episodes_end_terminal_with_mc_returns(image_encoder, tmp_path):
+    agent = DrQv2Config(seed_steps=60, ou_steps=0, batch_size=32, hidden_dim=32, feature_dim=16, noise_hold=20,
+                        mc_target=True, actor_zero_init=True, actor_burnin_steps=150, residual_penalty=1.0)
+    cfg = TrainConfig(task="peg_insertion", steps=10_000, image_encoder=image_encoder, agent=agent, video_every=0,
+                      finite_horizon=True, policy_inputs=("start", "proprio", "base"))
+    tr = train_tavi(cfg, tmp_path / "run", progress=False, max_episodes=2)
+    T = tr.task.config.episode_length
+    b = tr.buffer
+    assert b.terminal[:2 * T].sum() == 2 and b.terminal[T - 1] and b.terminal[2 * T - 1]
+    # the MC return of an episode's first step is its discounted reward sum
+    r = b.reward[:T].astype(np.float64)
+    assert b.mc_return[0] == pytest.approx(np.sum(r * 0.99 ** np.arange(T)), rel=1e-4)
+    with pytest.raises(ValueError, match="finite_horizon"):
+        TrainConfig(task="peg_insertion", image_encoder=image_encoder, agent=DrQv2Config(mc_target=True))
+
+
+def test_cli_agent_settings_are_typed_and_checked():
+    from tavi.cli import _agent_settings
+
+    assert _agent_settings(["noise_hold=20", "mc_target=true", "lr=3e-4"]) == {
+        "noise_hold": 20, "mc_target": True, "lr": 3e-4}
+    with pytest.raises(SystemExit, match="NAME=VALUE"):
+        _agent_settings(["warp_speed=9"])
+    with pytest.raises(SystemExit, match="expects a bool"):
+        _agent_settings(["mc_target=maybe"])
+    with pytest.raises(SystemExit, match="expects an int"):
+        _agent_settings(["noise_hold=1.5"])

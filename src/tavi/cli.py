@@ -83,6 +83,32 @@ def cmd_eval(args) -> int:
     return 0
 
 
+def _agent_settings(pairs: list[str]) -> dict:
+    """``["noise_hold=95", "mc_target=true"]`` -> typed DrQv2Config settings; unknown names are errors."""
+    from dataclasses import fields
+
+    from .learner.drqv2 import DrQv2Config
+
+    types = {f.name: f.type for f in fields(DrQv2Config)}
+    out = {}
+    for pair in pairs:
+        name, sep, value = pair.partition("=")
+        if not sep or name not in types:
+            raise SystemExit(f"error: --agent expects NAME=VALUE with NAME one of {', '.join(types)}; got {pair!r}")
+        kind = types[name] if isinstance(types[name], str) else types[name].__name__
+        try:
+            if kind == "bool":
+                if value.lower() not in ("true", "false", "1", "0"):
+                    raise ValueError(value)
+                out[name] = value.lower() in ("true", "1")
+            else:
+                out[name] = int(value) if kind == "int" else float(value)
+        except ValueError:
+            article = "an" if kind == "int" else "a"
+            raise SystemExit(f"error: --agent {name} expects {article} {kind}, got {value!r}") from None
+    return out
+
+
 def cmd_train(args) -> int:
     from .learner.drqv2 import DrQv2Config
     from .learner.online import TrainConfig, train_tavi
@@ -90,9 +116,11 @@ def cmd_train(args) -> int:
     if args.resume:
         trainer = train_tavi(None, args.out, resume=True)
     else:
-        agent = DrQv2Config(**{k: v for k, v in (("lr", args.lr), ("batch_size", args.batch_size),
-                                                  ("seed_steps", args.seed_steps), ("ou_steps", args.ou_steps))
-                               if v is not None})
+        settings = _agent_settings(args.agent or [])
+        settings.update({k: v for k, v in (("lr", args.lr), ("batch_size", args.batch_size),
+                                           ("seed_steps", args.seed_steps), ("ou_steps", args.ou_steps))
+                         if v is not None})
+        agent = DrQv2Config(**settings)
         cfg = TrainConfig(task=args.task, steps=args.steps, seed=args.seed, image_encoder=args.image_encoder,
                           tactile_encoder=args.tactile_encoder, policy_inputs=tuple(args.inputs.split(",")),
                           reward_features=args.reward_features, episode_frames=args.episode_frames or None,
@@ -186,6 +214,8 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--batch-size", type=int)
     t.add_argument("--seed-steps", type=int)
     t.add_argument("--ou-steps", type=int)
+    t.add_argument("--agent", action="append", metavar="NAME=VALUE",
+                   help="any DrQv2Config setting, e.g. --agent noise_hold=10 (repeatable)")
     t.set_defaults(func=cmd_train)
 
     r = sub.add_parser("run", help="the main job: demo, replay, evaluation, summary")

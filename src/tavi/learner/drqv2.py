@@ -44,6 +44,26 @@ class DrQv2Config:
     ou_sigma: float = 0.8
     ou_theta: float = 0.15
     ou_dt: float = 0.01
+    # Steps an exploration-noise sample is held before a fresh one is drawn. 1 (DrQ-v2): fresh noise every step.
+    # Longer holds explore temporally consistent offsets (a shifted grasp), which i.i.d. noise averages away.
+    noise_hold: int = 1
+    # Critic target max(n-step TD target, Monte-Carlo return of the stored episode), as in MCAC (Wilcox et al.
+    # 2022): the behaviour policy's return is a lower bound of the optimal value, and it carries a reward that
+    # only comes at the end of the episode back to its first steps at once. Needs terminated episodes.
+    mc_target: bool = False
+    # Residual-policy-learning practice (Silver et al. 2018): the actor's last layer starts at zero, so the first
+    # policy *is* the base policy, and the actor is not updated before ``actor_burnin_steps`` env steps, so that it
+    # only follows a critic that has seen some data.
+    actor_zero_init: bool = False
+    actor_burnin_steps: int = 0
+    # Weight of a penalty on the actor's mean offset (actor units, squared, mean over the masked dims), against a
+    # Q term normalised by its mean magnitude as in TD3+BC: the residual stays near the base policy unless the
+    # critic's gain outweighs it. 0 (DrQ-v2): no penalty.
+    residual_penalty: float = 0.0
+
+    def __post_init__(self):
+        if self.noise_hold < 1:
+            raise ValueError(f"noise_hold must be >= 1 step, got {self.noise_hold}")
 
     def std(self, step: int) -> float:
         """Linear schedule from ``std_start`` to ``std_end`` over ``std_steps`` env steps."""
@@ -135,6 +155,10 @@ class DrQv2Agent:
             raise ValueError(f"mask must have shape ({action_dim},), got {tuple(m.shape)}")
         c = config
         self.actor = Actor(obs_dim, action_dim, c.feature_dim, c.hidden_dim, m).to(self.device)
+        if c.actor_zero_init:
+            last = self.actor.policy[-1]
+            nn.init.zeros_(last.weight)
+            nn.init.zeros_(last.bias)
         self.critic = Critic(obs_dim, action_dim, c.feature_dim, c.hidden_dim).to(self.device)
         self.critic_target = copy.deepcopy(self.critic)
         self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=c.lr)
@@ -142,6 +166,7 @@ class DrQv2Agent:
         self.rng = np.random.default_rng(seed)
         self.ou = OUNoise(action_dim, c.ou_sigma, c.ou_theta, c.ou_dt, self.rng)
         self.mask_np = m.numpy().astype(np.float64)
+        self.held_noise, self.held_age = np.zeros(action_dim), 0
 
     # ------------------------------------------------------------------------------------------------- acting
     def _tensor(self, x) -> torch.Tensor:
@@ -155,10 +180,17 @@ class DrQv2Agent:
             return self.actor(o)[0].cpu().numpy()
         if step < self.config.ou_steps:  # early exploration: OU noise replaces the actor (as in the reference)
             return np.clip(self.ou(), -1.0, 1.0) * self.mask_np
-        return self.actor.sample(o, self.config.std(step), None)[0].cpu().numpy()
+        if self.config.noise_hold == 1:
+            return self.actor.sample(o, self.config.std(step), None)[0].cpu().numpy()
+        if self.held_age % self.config.noise_hold == 0:
+            self.held_noise = self.rng.normal(size=self.action_dim) * self.config.std(step)
+        self.held_age += 1
+        mu = self.actor(o)[0].cpu().numpy().astype(np.float64)
+        return np.clip(mu + self.held_noise, -1.0, 1.0) * self.mask_np
 
     def episode_start(self) -> None:
         self.ou.reset()
+        self.held_age = 0
 
     # ------------------------------------------------------------------------------------------------ updates
     def update(self, batch: dict[str, np.ndarray], step: int) -> dict[str, float]:
@@ -170,7 +202,7 @@ class DrQv2Agent:
         b = {k: self._tensor(v) for k, v in batch.items()}
         if step % c.critic_every == 0:
             metrics.update(self.update_critic(b, step))
-        if step % c.actor_every == 0:
+        if step % c.actor_every == 0 and step >= c.actor_burnin_steps:
             metrics.update(self.update_actor(b, step))
         if step % c.target_every == 0:
             self.soft_update_target()
@@ -181,7 +213,10 @@ class DrQv2Agent:
         with torch.no_grad():
             a_next = self.actor.sample(b["next_obs"], self.config.std(step), self.config.std_clip)
             q1, q2 = self.critic_target(b["next_obs"], a_next)
-            return b["reward"][:, None] + b["discount"][:, None] * torch.min(q1, q2)
+            target = b["reward"][:, None] + b["discount"][:, None] * torch.min(q1, q2)
+            if self.config.mc_target:
+                target = torch.maximum(target, b["mc_return"][:, None])
+            return target
 
     def update_critic(self, b: dict[str, torch.Tensor], step: int) -> dict[str, float]:
         target = self.critic_target_value(b, step)
@@ -193,9 +228,14 @@ class DrQv2Agent:
         return {"critic_loss": loss.item(), "q": q1.mean().item()}
 
     def update_actor(self, b: dict[str, torch.Tensor], step: int) -> dict[str, float]:
-        a = self.actor.sample(b["obs"], self.config.std(step), self.config.std_clip)
-        q1, q2 = self.critic(b["obs"], a)
-        loss = -torch.min(q1, q2).mean()
+        c = self.config
+        a = self.actor.sample(b["obs"], c.std(step), c.std_clip)
+        q = torch.min(*self.critic(b["obs"], a))
+        if c.residual_penalty > 0:
+            penalty = (self.actor(b["obs"]) ** 2).sum(-1).mean() / self.actor.mask.sum().clamp(min=1.0)
+            loss = -q.mean() / q.abs().mean().detach().clamp(min=1e-6) + c.residual_penalty * penalty
+        else:
+            loss = -q.mean()
         self.actor_opt.zero_grad(set_to_none=True)
         loss.backward()
         self.actor_opt.step()
@@ -214,7 +254,8 @@ class DrQv2Agent:
             "actor": self.actor.state_dict(), "critic": self.critic.state_dict(),
             "critic_target": self.critic_target.state_dict(), "actor_opt": self.actor_opt.state_dict(),
             "critic_opt": self.critic_opt.state_dict(), "rng": self.rng.bit_generator.state,
-            "ou": self.ou.x.copy(), "torch_rng": torch.get_rng_state(), "config": self.config.to_dict(),
+            "ou": self.ou.x.copy(), "held_noise": self.held_noise.copy(), "held_age": self.held_age,
+            "torch_rng": torch.get_rng_state(), "config": self.config.to_dict(),
         })
 
     def load_state_dict(self, s: dict) -> None:
@@ -225,4 +266,6 @@ class DrQv2Agent:
         self.critic_opt.load_state_dict(s["critic_opt"])
         self.rng.bit_generator.state = s["rng"]
         self.ou.x = np.asarray(s["ou"]).copy()
+        self.held_noise = np.asarray(s.get("held_noise", np.zeros(self.action_dim))).copy()
+        self.held_age = int(s.get("held_age", 0))
         torch.set_rng_state(s["torch_rng"])

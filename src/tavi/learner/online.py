@@ -60,6 +60,9 @@ class TrainConfig:
     image_size: int = 84
     video_every: int = 25
     residual_dims: tuple[int, ...] | None = None  # override of the task's offset mask (ablations)
+    # The task ends with the episode (it is judged on its last frames), so the last transition is terminal: no
+    # bootstrapping past it. False treats the time limit as a truncation, as DrQ-v2 does on DMC.
+    finite_horizon: bool = False
     torch_threads: int = 1
     agent: DrQv2Config = field(default_factory=DrQv2Config)
 
@@ -76,6 +79,9 @@ class TrainConfig:
         if self.steps < 1:
             raise ValueError(f"steps must be positive, got {self.steps}")
         self.policy_inputs = tuple(self.policy_inputs)
+        if self.agent.mc_target and not self.finite_horizon:
+            raise ValueError("agent.mc_target needs finite_horizon=True (Monte-Carlo returns of truncated episodes "
+                             "are not returns of the task)")
         if self.residual_dims is not None:
             self.residual_dims = tuple(int(d) for d in self.residual_dims)
             if not self.residual_dims or any(not 0 <= d < 22 for d in self.residual_dims):
@@ -222,7 +228,7 @@ class TaviTrainer:
         rewards, rinfo = self.rewarder(self.reward_features_of(obs_list[1:], image_feats[1:] if image_feats is not None
                                                                else None))
         if train:
-            self.buffer.add_episode(np.stack(vecs), np.stack(offsets), rewards, terminated=False)
+            self.buffer.add_episode(np.stack(vecs), np.stack(offsets), rewards, terminated=c.finite_horizon)
         success = bool(info["success"])
         key = "success" if success else "failure"
         self.examples[key] = {"cost": rinfo["cost"].tolist(), "plan": rinfo["plan"].tolist(),

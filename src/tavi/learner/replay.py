@@ -5,12 +5,17 @@ from __future__ import annotations
 import numpy as np
 
 
+_FIELDS = ("obs", "next_obs", "action", "reward", "mc_return", "terminal", "last")
+
+
 class ReplayBuffer:
     """A ring buffer of transitions, filled one episode at a time (TAVI relabels rewards at episode end).
 
     Each transition stores ``obs``, the executed ``action`` (actor units), ``reward``, ``next_obs``, whether the
     episode *terminated* at that step (no bootstrapping) and whether it is the episode's last step. n-step
-    samples never cross an episode end nor the oldest/newest seam of the ring.
+    samples never cross an episode end nor the oldest/newest seam of the ring. Each transition also keeps its
+    Monte-Carlo return (the discounted reward sum to the episode's end); for an episode that was truncated rather
+    than terminated that sum is not a return of the task, and ``-inf`` is stored instead.
     """
 
     def __init__(self, obs_dim: int, action_dim: int, capacity: int, nstep: int, discount: float):
@@ -21,6 +26,7 @@ class ReplayBuffer:
         self.next_obs = np.zeros((capacity, obs_dim), np.float32)
         self.action = np.zeros((capacity, action_dim), np.float32)
         self.reward = np.zeros(capacity, np.float32)
+        self.mc_return = np.zeros(capacity, np.float32)
         self.terminal = np.zeros(capacity, bool)
         self.last = np.zeros(capacity, bool)
         self.ptr, self.size = 0, 0
@@ -41,6 +47,11 @@ class ReplayBuffer:
         idx = (self.ptr + np.arange(T)) % self.capacity
         self.obs[idx], self.next_obs[idx] = obs[:-1], obs[1:]
         self.action[idx], self.reward[idx] = actions, rewards
+        g, mc = 0.0, np.empty(T)
+        for t in range(T - 1, -1, -1):
+            g = float(rewards[t]) + self.discount * g
+            mc[t] = g
+        self.mc_return[idx] = mc if terminated else -np.inf
         self.terminal[idx], self.last[idx] = False, False
         self.terminal[idx[-1]] = terminated
         self.last[idx[-1]] = True
@@ -73,14 +84,17 @@ class ReplayBuffer:
             "reward": ret.astype(np.float32),
             "discount": disc.astype(np.float32),
             "next_obs": self.next_obs[end],
+            "mc_return": self.mc_return[i],
         }
 
     def state_dict(self) -> dict:
-        return {k: getattr(self, k) for k in ("obs", "next_obs", "action", "reward", "terminal", "last")} | {
+        return {k: getattr(self, k) for k in _FIELDS} | {
             "ptr": self.ptr, "size": self.size}
 
     def load_state_dict(self, s: dict) -> None:
-        for k in ("obs", "next_obs", "action", "reward", "terminal", "last"):
+        for k in _FIELDS:
+            if k not in s and k == "mc_return":  # checkpoints written before MC returns were kept
+                s = {**s, k: np.full_like(self.mc_return, -np.inf)}
             if getattr(self, k).shape != s[k].shape:
                 raise ValueError(f"replay buffer field {k!r} has shape {s[k].shape}, expected {getattr(self, k).shape}")
             setattr(self, k, s[k].copy())
