@@ -61,3 +61,16 @@ def test_eval_prints_rows_and_draws_a_plot(capsys, tmp_path):
         assert -1 <= r["spearman"] <= 1
     assert (tmp_path / "rep" / "report.png").stat().st_size > 1000
     assert len(list((tmp_path / "rep" / "features").glob("*.npy"))) == 2  # features cached per encoder
+
+
+def test_demo_cache_name_changes_with_the_task_settings(tmp_path, monkeypatch):
+    import dataclasses
+
+    import tavi.tasks as tasks
+    from tavi.encoders.cli import demo_cache_path
+
+    a = demo_cache_path("peg_insertion", 19, 0, tmp_path)
+    assert a == demo_cache_path("peg_insertion", 19, 0, tmp_path) and a.parent == tmp_path
+    cls, cfg = tasks._REGISTRY["peg_insertion"]
+    monkeypatch.setitem(tasks._REGISTRY, "peg_insertion", (cls, dataclasses.replace(cfg, episode_length=50)))
+    assert demo_cache_path("peg_insertion", 19, 0, tmp_path) != a

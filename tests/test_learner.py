@@ -109,7 +109,7 @@ def test_checkpoint_round_trip_continues_identically():
 
 
 def test_compose_action_mask_scale_and_rotation():
-    task = make_task("sponge_flipping")
+    task = make_task("peg_insertion")
     cfg = task.config
     base = np.concatenate([cfg.home_joints, cfg.home_arm])
     out = np.ones(23)
@@ -126,6 +126,30 @@ def test_compose_action_mask_scale_and_rotation():
     assert np.linalg.norm(a[19:]) == pytest.approx(1)
     dot = abs(np.dot(a[19:], base[19:] / np.linalg.norm(base[19:])))
     assert 2 * np.arccos(min(dot, 1.0)) == pytest.approx(0.1, abs=1e-9)
+
+
+def test_rotation_offsets_turn_the_hand_about_the_pivot():
+    from tavi.learner.residual import quat_to_mat
+
+    cfg = make_task("sponge_flipping").config
+    assert cfg.rotation_pivot is not None and cfg.arm_rotation_scale > 0
+    base = np.concatenate([cfg.home_joints, cfg.home_arm])
+    pivot = np.asarray(cfg.rotation_pivot)
+    mask = np.zeros(23)
+    mask[21] = 1  # wrist yaw only
+    out = np.zeros(23)
+    out[21] = 0.7
+    a = compose_action(base, out, cfg.offset_scale, mask, LOW, HIGH, pivot)
+    before = base[16:19] + quat_to_mat(base[19:]) @ pivot
+    after = a[16:19] + quat_to_mat(a[19:]) @ pivot
+    np.testing.assert_allclose(after, before, atol=1e-9)  # the pinch point stays where it was
+    assert np.linalg.norm(a[16:19] - base[16:19]) > 0.01  # while the palm moved around it
+    # with a position offset as well, the executed offset is recovered exactly
+    mask[[16, 17]] = 1
+    out[[16, 17]] = [0.5, -0.25]
+    a = compose_action(base, out, cfg.offset_scale, mask, LOW, HIGH, pivot)
+    exe = executed_offset(base, a, out, cfg.offset_scale, mask, pivot)
+    np.testing.assert_allclose(exe[[16, 17, 21]], [0.5, -0.25, 0.7], atol=1e-9)
 
 
 def test_executed_offset_reflects_clipping():

@@ -24,11 +24,22 @@ def _task_names():
     return DEFAULT_TASK, TASK_NAMES
 
 
+def demo_cache_path(task: str, n_extra: int, seed: int, cache_dir: Path) -> Path:
+    """``cache_dir/demos_<task>_n<N>_s<seed>_<hash>.npz``; the hash covers the task's settings (placements
+    included), so a changed task never reuses stale demos."""
+    import hashlib
+
+    from ..tasks import make_task
+
+    digest = hashlib.sha256(repr(make_task(task).config).encode()).hexdigest()[:10]
+    return Path(cache_dir) / f"demos_{task}_n{n_extra}_s{seed}_{digest}.npz"
+
+
 def load_or_collect_demos(task: str, n_extra: int, seed: int, cache_dir: Path, progress: bool = True):
-    """Task demos (expert + ``n_extra``), cached as ``cache_dir/demos_<task>_n<N>_s<seed>.npz``."""
+    """Task demos (expert + ``n_extra``), cached as :func:`demo_cache_path`."""
     from .data import DemoArrays, collect_task_demos
 
-    path = cache_dir / f"demos_{task}_n{n_extra}_s{seed}.npz"
+    path = demo_cache_path(task, n_extra, seed, cache_dir)
     if path.is_file():
         with np.load(path) as z:
             lengths = z["lengths"]

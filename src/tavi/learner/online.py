@@ -140,6 +140,7 @@ class TaviTrainer:
             self.mask = np.zeros(23)
             self.mask[list(c.residual_dims)] = 1.0
         self.scale = self.task.config.offset_scale.astype(np.float64)
+        self.pivot = self.task.config.rotation_pivot
         image_enc, tactile_enc = _load_encoder(c.image_encoder), _load_encoder(c.tactile_encoder)
         self.features = FeatureExtractor(image_enc, tactile_enc, c.policy_inputs)
 
@@ -208,8 +209,8 @@ class TaviTrainer:
         for t in range(self.task.config.episode_length):
             out = self.agent.act(vec, self.global_step, eval_mode=not train)
             base = self.base_action(t)
-            action = compose_action(base, out, self.scale, self.mask, self.low, self.high)
-            offsets.append(executed_offset(base, action, out, self.scale, self.mask))
+            action = compose_action(base, out, self.scale, self.mask, self.low, self.high, self.pivot)
+            offsets.append(executed_offset(base, action, out, self.scale, self.mask, self.pivot))
             obs, _, _, truncated, info = env.step(action)
             vec, img = self.policy_vector(obs, t + 1)
             vecs.append(vec)

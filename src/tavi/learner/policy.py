@@ -39,4 +39,4 @@ class ResidualPolicy:
         tr = self.trainer
         vec, _ = tr.policy_vector(obs, step)
         out = tr.agent.act(vec, step, eval_mode=True)
-        return compose_action(tr.base_action(step), out, tr.scale, tr.mask, tr.low, tr.high)
+        return compose_action(tr.base_action(step), out, tr.scale, tr.mask, tr.low, tr.high, tr.pivot)

@@ -6,7 +6,9 @@ Offsets are produced in units of the actor's output range [-1, 1]:
 - arm position (dims 16-18): ``base + out * scale``, metres;
 - arm rotation (dims 19-21 of the offset): a rotation vector ``out * scale`` (radians, world frame) composed
   with the base orientation, ``q = exp(rotvec) ⊗ q_base``, so the quaternion stays unit. Offset dim 22 is unused
-  and must be masked out.
+  and must be masked out. The rotation turns the hand about a ``pivot`` given in the palm frame (default: the
+  palm's origin), e.g. the point between the fingertips where the task grasps, so that turning the hand does not
+  also move its grasp: the palm position moves by ``(I - R) R_base pivot``.
 
 The mask zeroes the dimensions the residual may not change. The result is clipped to the robot's limits, and
 :func:`executed_offset` turns the executed action back into the offset the critic should learn on.
@@ -40,6 +42,23 @@ def rotvec_to_quat(v: np.ndarray) -> np.ndarray:
     return np.concatenate([[np.cos(angle / 2)], np.sin(angle / 2) * axis])
 
 
+def quat_to_mat(q: np.ndarray) -> np.ndarray:
+    w, x, y, z = np.asarray(q, dtype=np.float64) / np.linalg.norm(q)
+    return np.array([
+        [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+        [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+        [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+    ])
+
+
+def _pivot_shift(base: np.ndarray, rotvec: np.ndarray, pivot) -> np.ndarray:
+    """Palm translation that keeps the pivot (palm frame) in place when the hand turns by ``rotvec``."""
+    if pivot is None or not np.any(rotvec):
+        return np.zeros(3)
+    r_off = quat_to_mat(rotvec_to_quat(rotvec))
+    return (np.eye(3) - r_off) @ quat_to_mat(base[19:]) @ np.asarray(pivot, dtype=np.float64)
+
+
 def check_mask(mask: np.ndarray, scale: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     m = np.asarray(mask, dtype=np.float64)
     s = np.asarray(scale, dtype=np.float64)
@@ -51,7 +70,8 @@ def check_mask(mask: np.ndarray, scale: np.ndarray) -> tuple[np.ndarray, np.ndar
 
 
 def compose_action(
-    base: np.ndarray, out: np.ndarray, scale: np.ndarray, mask: np.ndarray, low: np.ndarray, high: np.ndarray
+    base: np.ndarray, out: np.ndarray, scale: np.ndarray, mask: np.ndarray, low: np.ndarray, high: np.ndarray,
+    pivot: np.ndarray | None = None,
 ) -> np.ndarray:
     """Executed 23-d action for a base action and the actor's output ``out`` in [-1, 1]^23."""
     m, s = check_mask(mask, scale)
@@ -59,6 +79,7 @@ def compose_action(
     base = np.asarray(base, dtype=np.float64)
     a = base.copy()
     a[:19] = base[:19] + off[:19]
+    a[16:19] += _pivot_shift(base, off[19:22], pivot)
     if np.any(off[19:22] != 0):
         qb = base[19:] / np.linalg.norm(base[19:])
         a[19:] = quat_mul(rotvec_to_quat(off[19:22]), qb)
@@ -68,16 +89,20 @@ def compose_action(
 
 
 def executed_offset(
-    base: np.ndarray, action: np.ndarray, out: np.ndarray, scale: np.ndarray, mask: np.ndarray
+    base: np.ndarray, action: np.ndarray, out: np.ndarray, scale: np.ndarray, mask: np.ndarray,
+    pivot: np.ndarray | None = None,
 ) -> np.ndarray:
     """The actor-unit offset that produced ``action`` after clipping (what the critic should see).
 
-    Position dims are recovered from the executed action; rotation dims are never clipped and are taken from
-    ``out``; masked dims are 0.
+    Position dims are recovered from the executed action (less the pivot's shift); rotation dims are never clipped
+    and are taken from ``out``; masked dims are 0.
     """
     m, s = check_mask(mask, scale)
     res = np.zeros(ACTION_DIM)
-    lin = (m[:19] > 0) & (s[:19] > 0)
-    res[:19][lin] = (np.asarray(action)[:19][lin] - np.asarray(base)[:19][lin]) / s[:19][lin]
     res[19:22] = np.clip(np.asarray(out)[19:22], -1, 1) * m[19:22]
+    base = np.asarray(base, dtype=np.float64)
+    moved = np.asarray(action, dtype=np.float64)[:19] - base[:19]
+    moved[16:19] -= _pivot_shift(base, res[19:22] * s[19:22], pivot)
+    lin = (m[:19] > 0) & (s[:19] > 0)
+    res[:19][lin] = moved[lin] / s[:19][lin]
     return res

@@ -81,6 +81,7 @@ class TaskConfig:
         hand_offset_scale: offset scale of the hand joint dims (rad per unit actor output).
         arm_offset_scale: offset scale of the arm position dims (m per unit actor output).
         arm_rotation_scale: offset scale of the arm rotation (rad per unit actor output).
+        rotation_pivot: palm-frame point (m) that rotation offsets turn the hand about (None: the palm origin).
         home_joints: hand joint targets at reset (16, rad).
         home_arm: palm pose at reset (xyz m, quaternion w x y z).
         placement_jitter: half-range of the uniform noise (x m, y m, yaw rad) added to every placement at reset,
@@ -98,6 +99,7 @@ class TaskConfig:
     home_joints: tuple[float, ...]
     home_arm: tuple[float, ...]
     arm_rotation_scale: float = 0.0
+    rotation_pivot: tuple[float, float, float] | None = None
     placement_jitter: tuple[float, float, float] = (0.003, 0.003, 0.03)
     description: str = ""
 

@@ -115,6 +115,9 @@ CONFIG = TaskConfig(
     residual_dims=(0, 4, 12, 16, 17),
     hand_offset_scale=0.3,
     arm_offset_scale=0.04,
+    # Only used when an ablation adds the wrist's rotation dims (19-21): turn about the pinch point.
+    arm_rotation_scale=0.5,
+    rotation_pivot=tuple(GRASP_POINT),
     home_joints=tuple(OPEN),
     home_arm=tuple(wrist_pose_for_grasp((NOMINAL.x, NOMINAL.y, GRASP_HEIGHT + 0.15), GRASP_POINT)),
 )
