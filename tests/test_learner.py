@@ -211,3 +211,36 @@ def test_held_noise_stays_for_its_steps_and_restarts_each_episode():
     assert not np.allclose(agent.act(obs, step=6) - mu, noise[5])
     with pytest.raises(ValueError, match="noise_hold"):
         DrQv2Config(noise_hold=0)
+
+
+def test_reach_window_fades_after_the_demo_lifts_what_it_touched():
+    from tavi.learner.residual import reach_window
+
+    z = np.array([0.3, 0.2, 0.1, 0.05, 0.05, 0.05, 0.055, 0.07, 0.1, 0.2, 0.2, 0.2])
+    touch = np.array([0, 0, 0, 2.0, 3.0, 3.0, 3.0, 3.0, 3.0, 3.0, 0, 0])
+    w = reach_window(z, touch, fade=2, rise=0.01)
+    # contact at step 3; lowest 0.05 since then; first step 1 cm above it is step 7 (0.07)
+    np.testing.assert_allclose(w, [1, 1, 1, 1, 1, 1, 1, 1, 0.5, 0, 0, 0])
+    assert np.all(reach_window(z, np.zeros_like(z)) == 1)  # no contact: arm offsets everywhere
+    with pytest.raises(ValueError, match="equal-length"):
+        reach_window(z, touch[:-1])
+
+
+def test_time_varying_mask_scales_actions_and_is_stored_with_next_obs():
+    mask = np.ones(3)
+    agent = DrQv2Agent(2, 3, DrQv2Config(hidden_dim=8, feature_dim=4, ou_steps=0, std_start=0.3, std_end=0.3),
+                       mask=mask, seed=0)
+    a = agent.act(np.ones(2), step=5, scale=np.array([1.0, 0.0, 0.5]))
+    assert a[1] == 0 and a[0] != 0
+    s = agent.actor.sample(torch.ones(4, 2), 0.3, 0.3, torch.tensor([[1.0, 0.0, 1.0]] * 4))
+    assert torch.all(s[:, 1] == 0)
+    buf = ReplayBuffer(2, 3, capacity=50, nstep=2, discount=0.9)
+    o, _, r = _episode(4)
+    scale = np.ones((5, 3), np.float32)
+    scale[:, 2] = np.arange(5) / 4  # the scale in force at observation t
+    buf.add_episode(o, np.zeros((4, 3), np.float32), r, terminated=False, act_scale=scale)
+    b = buf.sample(100, np.random.default_rng(0))
+    np.testing.assert_allclose(b["act_scale"][:, 2], b["obs"][:, 0] / 4)
+    np.testing.assert_allclose(b["next_act_scale"][:, 2], b["next_obs"][:, 0] / 4)
+    with pytest.raises(ValueError, match="act_scale"):
+        buf.add_episode(o, np.zeros((4, 3), np.float32), r, terminated=False, act_scale=scale[:4])

@@ -112,3 +112,17 @@ def test_cli_agent_settings_are_typed_and_checked():
         _agent_settings(["mc_target=maybe"])
     with pytest.raises(SystemExit, match="expects an int"):
         _agent_settings(["noise_hold=1.5"])
+
+
+def test_reach_window_confines_arm_offsets_to_the_grasp(image_encoder, tmp_path):
+    cfg = _cfg(image_encoder, arm_offset_window="reach")
+    tr = train_tavi(cfg, tmp_path / "run", progress=False, max_episodes=1)
+    w = tr.arm_weight
+    assert w[0] == 1 and w[-1] == 0 and 0 < np.argmin(w) < len(w)
+    T = tr.task.config.episode_length
+    late = np.arange(T) >= np.argmin(w)
+    # executed arm offsets are zero once the window has closed; finger offsets are not confined
+    assert np.all(tr.buffer.action[:T][late][:, 16:22] == 0)
+    assert np.any(tr.buffer.action[:T][late][:, [0, 4, 8, 12]] != 0)
+    with pytest.raises(ValueError, match="arm_offset_window"):
+        _cfg(image_encoder, arm_offset_window="sometimes")

@@ -92,10 +92,13 @@ class Actor(nn.Module):
         self.register_buffer("mask", mask)
         self.apply(_init)
 
-    def forward(self, obs: torch.Tensor) -> torch.Tensor:
-        return torch.tanh(self.policy(self.trunk(obs))) * self.mask
+    def forward(self, obs: torch.Tensor, scale: torch.Tensor | None = None) -> torch.Tensor:
+        """Mean action, masked; ``scale`` (B, action_dim) multiplies the mask per sample (time-varying masks)."""
+        m = self.mask if scale is None else self.mask * scale
+        return torch.tanh(self.policy(self.trunk(obs))) * m
 
-    def sample(self, obs: torch.Tensor, std: float, clip: float | None) -> torch.Tensor:
+    def sample(self, obs: torch.Tensor, std: float, clip: float | None,
+               scale: torch.Tensor | None = None) -> torch.Tensor:
         """Truncated-normal sample around the mean, masked; gradients flow through the mean."""
         mu = self(obs)
         eps = torch.randn_like(mu) * std
@@ -103,7 +106,7 @@ class Actor(nn.Module):
             eps = eps.clamp(-clip, clip)
         x = mu + eps
         x = x - x.detach() + x.detach().clamp(-1.0, 1.0)  # straight-through clamp, as in DrQ-v2
-        return x * self.mask
+        return x * (self.mask if scale is None else self.mask * scale)
 
 
 class Critic(nn.Module):
@@ -173,15 +176,20 @@ class DrQv2Agent:
         return torch.as_tensor(np.asarray(x, dtype=np.float32), device=self.device)
 
     @torch.no_grad()
-    def act(self, obs: np.ndarray, step: int, eval_mode: bool = False) -> np.ndarray:
-        """Action for one observation; ``step`` is the global env step (noise schedule, OU phase)."""
+    def act(self, obs: np.ndarray, step: int, eval_mode: bool = False, scale: np.ndarray | None = None) -> np.ndarray:
+        """Action for one observation; ``step`` is the global env step (noise schedule, OU phase); ``scale``
+        (action_dim,) multiplies the mask at this step."""
+        s = np.ones(self.action_dim) if scale is None else np.asarray(scale, dtype=np.float64)
+        return self._act(obs, step, eval_mode) * s
+
+    def _act(self, obs: np.ndarray, step: int, eval_mode: bool) -> np.ndarray:
         o = self._tensor(obs)[None]
         if eval_mode:
-            return self.actor(o)[0].cpu().numpy()
+            return self.actor(o)[0].cpu().numpy().astype(np.float64)
         if step < self.config.ou_steps:  # early exploration: OU noise replaces the actor (as in the reference)
             return np.clip(self.ou(), -1.0, 1.0) * self.mask_np
         if self.config.noise_hold == 1:
-            return self.actor.sample(o, self.config.std(step), None)[0].cpu().numpy()
+            return self.actor.sample(o, self.config.std(step), None)[0].cpu().numpy().astype(np.float64)
         if self.held_age % self.config.noise_hold == 0:
             self.held_noise = self.rng.normal(size=self.action_dim) * self.config.std(step)
         self.held_age += 1
@@ -211,7 +219,8 @@ class DrQv2Agent:
     def critic_target_value(self, b: dict[str, torch.Tensor], step: int) -> torch.Tensor:
         """``r_n + γ^n min(Q1', Q2')(s', a')`` with a' from the actor with clipped noise."""
         with torch.no_grad():
-            a_next = self.actor.sample(b["next_obs"], self.config.std(step), self.config.std_clip)
+            a_next = self.actor.sample(b["next_obs"], self.config.std(step), self.config.std_clip,
+                                       b.get("next_act_scale"))
             q1, q2 = self.critic_target(b["next_obs"], a_next)
             target = b["reward"][:, None] + b["discount"][:, None] * torch.min(q1, q2)
             if self.config.mc_target:
@@ -229,10 +238,10 @@ class DrQv2Agent:
 
     def update_actor(self, b: dict[str, torch.Tensor], step: int) -> dict[str, float]:
         c = self.config
-        a = self.actor.sample(b["obs"], c.std(step), c.std_clip)
+        a = self.actor.sample(b["obs"], c.std(step), c.std_clip, b.get("act_scale"))
         q = torch.min(*self.critic(b["obs"], a))
         if c.residual_penalty > 0:
-            penalty = (self.actor(b["obs"]) ** 2).sum(-1).mean() / self.actor.mask.sum().clamp(min=1.0)
+            penalty = (self.actor(b["obs"], b.get("act_scale")) ** 2).sum(-1).mean() / self.actor.mask.sum().clamp(min=1.0)
             loss = -q.mean() / q.abs().mean().detach().clamp(min=1e-6) + c.residual_penalty * penalty
         else:
             loss = -q.mean()

@@ -35,11 +35,12 @@ from ..tasks import DEFAULT_TASK, TASK_NAMES, make_task
 from .drqv2 import DrQv2Agent, DrQv2Config
 from .features import POLICY_INPUTS, FeatureExtractor
 from .replay import ReplayBuffer
-from .residual import compose_action, executed_offset
+from .residual import compose_action, executed_offset, reach_window
 
 log = logging.getLogger(__name__)
 
 REWARD_FEATURES = ("image", "tactile", "image+tactile")
+ARM_OFFSET_WINDOWS = ("episode", "reach")
 CHECKPOINT = "checkpoint.pt"
 
 
@@ -63,6 +64,9 @@ class TrainConfig:
     # The task ends with the episode (it is judged on its last frames), so the last transition is terminal: no
     # bootstrapping past it. False treats the time limit as a truncation, as DrQ-v2 does on DMC.
     finite_horizon: bool = False
+    # Where the arm offsets apply: "episode" (every step, as in the paper) or "reach" (the demonstration's reach
+    # and grasp, up to where it lifts what it touched, then fading out: see tavi.learner.residual.reach_window).
+    arm_offset_window: str = "episode"
     torch_threads: int = 1
     agent: DrQv2Config = field(default_factory=DrQv2Config)
 
@@ -79,6 +83,8 @@ class TrainConfig:
         if self.steps < 1:
             raise ValueError(f"steps must be positive, got {self.steps}")
         self.policy_inputs = tuple(self.policy_inputs)
+        if self.arm_offset_window not in ARM_OFFSET_WINDOWS:
+            raise ValueError(f"arm_offset_window must be one of {ARM_OFFSET_WINDOWS}, got {self.arm_offset_window!r}")
         if self.agent.mc_target and not self.finite_horizon:
             raise ValueError("agent.mc_target needs finite_horizon=True (Monte-Carlo returns of truncated episodes "
                              "are not returns of the task)")
@@ -149,6 +155,10 @@ class TaviTrainer:
                            record=True)
         self.demo_actions = np.asarray(demo.actions)
         obs = demo.observations
+        self.arm_weight = np.ones(len(self.demo_actions))
+        if c.arm_offset_window == "reach":
+            touch = np.array([np.abs(o["tactile"][..., 2]).sum() for o in obs[1:]])
+            self.arm_weight = reach_window(self.demo_actions[:, 18], touch)
         self.expert_image_feats = self.features.image_features(np.stack([o["image"] for o in obs])) \
             if image_enc is not None else None
         demo_blocks = self._blocks_of(obs, self.expert_image_feats)
@@ -169,6 +179,12 @@ class TaviTrainer:
     # -------------------------------------------------------------------------------------------- features
     def base_action(self, t: int) -> np.ndarray:
         return self.demo_actions[min(t, len(self.demo_actions) - 1)]
+
+    def action_scale(self, t: int) -> np.ndarray:
+        """(23,) multiplier of the offset mask at step t: the arm dims follow ``arm_offset_window``."""
+        s = np.ones(23)
+        s[16:22] = self.arm_weight[min(t, len(self.arm_weight) - 1)]
+        return s
 
     def _blocks_of(self, obs: list[dict], image_feats) -> dict[str, np.ndarray]:
         base = np.stack([self.base_action(t) for t in range(len(obs))])
@@ -203,17 +219,19 @@ class TaviTrainer:
         self.agent.episode_start()
         vec, img = self.policy_vector(obs, 0)
         vecs, imgs, offsets, obs_list, frames = [vec], [img], [], [obs], []
+        scales = [self.action_scale(0)]
         if video:
             frames.append(env.render())
         metrics: dict[str, float] = {}
         for t in range(self.task.config.episode_length):
-            out = self.agent.act(vec, self.global_step, eval_mode=not train)
+            out = self.agent.act(vec, self.global_step, eval_mode=not train, scale=scales[-1])
             base = self.base_action(t)
             action = compose_action(base, out, self.scale, self.mask, self.low, self.high, self.pivot)
             offsets.append(executed_offset(base, action, out, self.scale, self.mask, self.pivot))
             obs, _, _, truncated, info = env.step(action)
             vec, img = self.policy_vector(obs, t + 1)
             vecs.append(vec)
+            scales.append(self.action_scale(t + 1))
             imgs.append(img)
             obs_list.append(obs)
             if video:
@@ -229,7 +247,8 @@ class TaviTrainer:
         rewards, rinfo = self.rewarder(self.reward_features_of(obs_list[1:], image_feats[1:] if image_feats is not None
                                                                else None))
         if train:
-            self.buffer.add_episode(np.stack(vecs), np.stack(offsets), rewards, terminated=c.finite_horizon)
+            self.buffer.add_episode(np.stack(vecs), np.stack(offsets), rewards, terminated=c.finite_horizon,
+                                   act_scale=np.stack(scales))
         success = bool(info["success"])
         key = "success" if success else "failure"
         self.examples[key] = {"cost": rinfo["cost"].tolist(), "plan": rinfo["plan"].tolist(),

@@ -38,5 +38,5 @@ class ResidualPolicy:
     def act(self, obs: dict, step: int) -> np.ndarray:
         tr = self.trainer
         vec, _ = tr.policy_vector(obs, step)
-        out = tr.agent.act(vec, step, eval_mode=True)
+        out = tr.agent.act(vec, step, eval_mode=True, scale=tr.action_scale(step))
         return compose_action(tr.base_action(step), out, tr.scale, tr.mask, tr.low, tr.high, tr.pivot)

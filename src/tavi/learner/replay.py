@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 
-_FIELDS = ("obs", "next_obs", "action", "reward", "mc_return", "terminal", "last")
+_FIELDS = ("obs", "next_obs", "action", "act_scale", "next_act_scale", "reward", "mc_return", "terminal", "last")
 
 
 class ReplayBuffer:
@@ -25,6 +25,9 @@ class ReplayBuffer:
         self.obs = np.zeros((capacity, obs_dim), np.float32)
         self.next_obs = np.zeros((capacity, obs_dim), np.float32)
         self.action = np.zeros((capacity, action_dim), np.float32)
+        # per-step multipliers of the actor's mask (a time-varying offset mask), at obs and at next_obs
+        self.act_scale = np.ones((capacity, action_dim), np.float32)
+        self.next_act_scale = np.ones((capacity, action_dim), np.float32)
         self.reward = np.zeros(capacity, np.float32)
         self.mc_return = np.zeros(capacity, np.float32)
         self.terminal = np.zeros(capacity, bool)
@@ -34,8 +37,10 @@ class ReplayBuffer:
     def __len__(self) -> int:
         return self.size
 
-    def add_episode(self, obs: np.ndarray, actions: np.ndarray, rewards: np.ndarray, terminated: bool) -> None:
-        """Add an episode: ``obs`` (T+1, obs_dim), ``actions`` (T, action_dim), ``rewards`` (T,)."""
+    def add_episode(self, obs: np.ndarray, actions: np.ndarray, rewards: np.ndarray, terminated: bool,
+                    act_scale: np.ndarray | None = None) -> None:
+        """Add an episode: ``obs`` (T+1, obs_dim), ``actions`` (T, action_dim), ``rewards`` (T,), and optionally the
+        mask multipliers ``act_scale`` (T+1, action_dim) in force at each observation (default: ones)."""
         obs, actions, rewards = np.asarray(obs), np.asarray(actions), np.asarray(rewards)
         T = len(actions)
         if obs.shape[0] != T + 1 or rewards.shape != (T,) or T == 0:
@@ -46,6 +51,12 @@ class ReplayBuffer:
                              f"buffer's {self.obs.shape[1]}, {self.action.shape[1]}")
         idx = (self.ptr + np.arange(T)) % self.capacity
         self.obs[idx], self.next_obs[idx] = obs[:-1], obs[1:]
+        if act_scale is None:
+            act_scale = np.ones((T + 1, actions.shape[1]), np.float32)
+        act_scale = np.asarray(act_scale)
+        if act_scale.shape != (T + 1, actions.shape[1]):
+            raise ValueError(f"act_scale must have shape {(T + 1, actions.shape[1])}, got {act_scale.shape}")
+        self.act_scale[idx], self.next_act_scale[idx] = act_scale[:-1], act_scale[1:]
         self.action[idx], self.reward[idx] = actions, rewards
         g, mc = 0.0, np.empty(T)
         for t in range(T - 1, -1, -1):
@@ -85,6 +96,8 @@ class ReplayBuffer:
             "discount": disc.astype(np.float32),
             "next_obs": self.next_obs[end],
             "mc_return": self.mc_return[i],
+            "act_scale": self.act_scale[i],
+            "next_act_scale": self.next_act_scale[end],
         }
 
     def state_dict(self) -> dict:
@@ -95,6 +108,8 @@ class ReplayBuffer:
         for k in _FIELDS:
             if k not in s and k == "mc_return":  # checkpoints written before MC returns were kept
                 s = {**s, k: np.full_like(self.mc_return, -np.inf)}
+            if k not in s and k in ("act_scale", "next_act_scale"):  # ... or before time-varying masks
+                s = {**s, k: np.ones_like(getattr(self, k))}
             if getattr(self, k).shape != s[k].shape:
                 raise ValueError(f"replay buffer field {k!r} has shape {s[k].shape}, expected {getattr(self, k).shape}")
             setattr(self, k, s[k].copy())

@@ -106,3 +106,35 @@ def executed_offset(
     lin = (m[:19] > 0) & (s[:19] > 0)
     res[:19][lin] = moved[lin] / s[:19][lin]
     return res
+
+
+def reach_window(base_z: np.ndarray, touch: np.ndarray, fade: int = 10, rise: float = 0.01,
+                 threshold: float = 0.5) -> np.ndarray:
+    """Per-step weight of the arm offsets that confines them to the demonstration's reach and grasp.
+
+    The demonstration first touches the object at the first step whose total normal tactile force exceeds
+    ``threshold`` (N); it lifts it at the first later step whose wrist target ``base_z`` (m) has risen ``rise``
+    above its lowest value since that contact. The weight is 1 up to the lift and then fades linearly to 0 over
+    ``fade`` steps, so that a shifted grasp is carried back onto the demonstration's own path: what the hand does
+    with the object afterwards (set it down, put it in the cup) happens where the demonstration did it — which is
+    also what matching the demonstration's last frame rewards. Without contact in the demonstration the weight is 1
+    throughout.
+
+    Args:
+        base_z: (T,) wrist height targets of the demonstration's actions.
+        touch: (T,) total normal tactile force of the demonstration's observations after each action.
+    """
+    z, f = np.asarray(base_z, dtype=np.float64), np.asarray(touch, dtype=np.float64)
+    if z.ndim != 1 or f.shape != z.shape or len(z) == 0:
+        raise ValueError(f"base_z and touch must be equal-length 1-d arrays, got {z.shape} and {f.shape}")
+    w = np.ones(len(z))
+    contact = np.flatnonzero(f > threshold)
+    if len(contact) == 0:
+        return w
+    lowest = np.minimum.accumulate(z[contact[0]:])
+    risen = np.flatnonzero(z[contact[0]:] > lowest + rise)
+    if len(risen) == 0:
+        return w
+    lift = contact[0] + int(risen[0])
+    t = np.arange(len(z))
+    return np.clip(1.0 - (t - lift) / max(fade, 1), 0.0, 1.0)
