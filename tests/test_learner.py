@@ -244,3 +244,29 @@ def test_time_varying_mask_scales_actions_and_is_stored_with_next_obs():
     np.testing.assert_allclose(b["next_act_scale"][:, 2], b["next_obs"][:, 0] / 4)
     with pytest.raises(ValueError, match="act_scale"):
         buf.add_episode(o, np.zeros((4, 3), np.float32), r, terminated=False, act_scale=scale[:4])
+
+
+def test_feature_stats_floor_and_start_block_use_image_statistics():
+    from tavi.learner.features import FeatureExtractor
+
+    class Enc:
+        def encode(self, x, batch_size=256):
+            return np.asarray(x, np.float32).reshape(len(x), -1)[:, :4]
+
+    fx = FeatureExtractor(Enc(), None, ("image", "start", "proprio"))
+    rng = np.random.default_rng(0)
+    T = 30
+    img = rng.normal(size=(T, 4)).astype(np.float32)
+    proprio_j, arm = rng.normal(size=(T, 16)), np.zeros((T, 7))
+    arm[:, 2] = np.linspace(0.1, 0.3, T)  # only the wrist height moves in the "demo"
+    blocks = fx.blocks(None, np.zeros((T, 15, 4, 4, 3)), proprio_j, arm, np.zeros((T, 23)), img)
+    fx.fit(blocks, img)
+    np.testing.assert_allclose(fx.stats["start"][0], fx.stats["image"][0])
+    np.testing.assert_allclose(fx.stats["start"][1], fx.stats["image"][1])
+    std = fx.stats["proprio"][1]
+    assert std.min() >= 0.1 * np.median(np.concatenate([proprio_j, arm], 1).std(0)) - 1e-9
+    # an episode whose wrist sits 2 cm to the side of the demo's is not pushed to the clip
+    other = fx.blocks(None, np.zeros((1, 15, 4, 4, 3)), proprio_j[:1], arm[:1] + [0.02, 0, 0, 0, 0, 0, 0],
+                      np.zeros((1, 23)), img[:1], start_feats=img[5:6])
+    v = fx.vector(other)
+    assert np.abs(v).max() < 10

@@ -83,9 +83,25 @@ class FeatureExtractor:
             out["base"] = np.asarray(base, dtype=np.float32)
         return out
 
-    def fit(self, blocks: dict[str, np.ndarray]) -> None:
-        """Freeze per-dimension normalisation stats from N samples of each block."""
-        self.stats = {k: (v.mean(0), np.maximum(v.std(0), 1e-3 * (np.abs(v).mean() + 1e-6))) for k, v in blocks.items()}
+    def fit(self, blocks: dict[str, np.ndarray], image_features: np.ndarray | None = None) -> None:
+        """Freeze per-dimension normalisation stats from N samples of each block (the demonstration's frames).
+
+        A dimension that hardly moves in those frames (the wrist's x in a demo that only moves up and down) gets
+        the std floor of a tenth of its block's median std, so that other episodes do not land at the clip.
+        The ``start`` block lives in the image feature space and is constant within an episode, so it uses the
+        statistics of the demonstration's image features (``image_features``, else the ``image`` block).
+        """
+        def stats(v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+            std = v.std(0)
+            floor = max(0.1 * float(np.median(std)), 1e-3 * (float(np.abs(v).mean()) + 1e-6))
+            return v.mean(0), np.maximum(std, floor)
+
+        self.stats = {k: stats(v) for k, v in blocks.items() if k != "start"}
+        if "start" in blocks:
+            src = image_features if image_features is not None else blocks.get("image")
+            if src is None:
+                raise ValueError("the start block needs the demonstration's image features")
+            self.stats["start"] = stats(np.asarray(src, dtype=np.float32))
 
     def vector(self, blocks: dict[str, np.ndarray]) -> np.ndarray:
         """Normalised, concatenated policy input (N, dim)."""

@@ -162,7 +162,7 @@ class TaviTrainer:
         self.expert_image_feats = self.features.image_features(np.stack([o["image"] for o in obs])) \
             if image_enc is not None else None
         demo_blocks = self._blocks_of(obs, self.expert_image_feats)
-        self.features.fit(demo_blocks)
+        self.features.fit(demo_blocks, self.expert_image_feats)
         self.rewarder = OTRewarder(self.reward_features_of(obs, self.expert_image_feats),
                                    RewardConfig(c.episode_frames, c.expert_frames, c.reward_reg))
         obs_dim = self.features.vector(demo_blocks).shape[1]
