@@ -45,6 +45,19 @@ def test_info_nce_matches_hand_computed_value():
     assert float(info_nce(q, k, tau)) == pytest.approx((l0 + l1) / 2, rel=1e-6)
 
 
+def test_info_nce_leaves_same_phase_keys_out_of_the_negatives():
+    torch.manual_seed(0)
+    q, k = torch.randn(4, 8), torch.randn(4, 8)
+    phase = torch.tensor([0.1, 0.12, 0.5, 0.9])
+    masked = info_nce(q, k, 0.1, phase, phase_window=0.05)
+    # by hand: anchors 0 and 1 do not see each other's key; 2 and 3 see every key
+    logits = torch.nn.functional.normalize(q, dim=1) @ torch.nn.functional.normalize(k, dim=1).T / 0.1
+    logits[0, 1] = logits[1, 0] = float("-inf")
+    expect = torch.nn.functional.cross_entropy(logits, torch.arange(4))
+    assert float(masked) == pytest.approx(float(expect), rel=1e-6)
+    assert float(info_nce(q, k, 0.1, phase, phase_window=0.0)) == pytest.approx(float(info_nce(q, k, 0.1)))
+
+
 def test_info_nce_rejects_bad_shapes_and_temperature():
     with pytest.raises(ValueError, match="query and keys"):
         info_nce(torch.zeros(3, 4), torch.zeros(2, 4))
@@ -80,8 +93,9 @@ def test_joint_change_target_is_state_difference_hand_then_arm():
     data = stack_demos([d])
     obj = _ImageObjective(cfg, data, torch.device("cpu"))
     sample = obj.sampler(data)
-    x_t, x_tk, z = sample(np.random.default_rng(0), 8)
+    x_t, x_tk, z, phase = sample(np.random.default_rng(0), 8)
     assert x_t.shape == (8, 3, 32, 32)
+    assert torch.all((phase >= 0) & (phase < 1))  # anchors: every frame but the last
     back = z.numpy() * obj.t_std + obj.t_mean
     assert sorted(back[:, 0].round(5).tolist()) == sorted(tgt[:, 0].round(5).tolist())
 
@@ -294,3 +308,18 @@ def test_contact_probe_scores_informative_features_above_uninformative_ones():
     res = contact_probe(good, play)
     assert res["contact_set_acc"] == 1.0 and res["majority_set_acc"] == 0.0
     assert contact_probe(rng.normal(size=(n, 3)), play)["contact_set_acc"] < 0.8
+
+
+def test_drop_still_frames_keeps_moving_frames_and_the_last():
+    from tavi.encoders.data import drop_still_frames
+
+    T = 12
+    d = _demo(T)
+    arm = d.arm_pose.copy()
+    arm[:, :3] = 0.0
+    arm[:, 0] = np.r_[np.arange(8) * 0.02, np.full(4, 7 * 0.02)]  # the palm moves 2 cm a step, then stands still
+    hand = np.repeat(d.hand_joints[:1], T, axis=0)  # fingers never move
+    still = drop_still_frames(DemoArrays(d.images, hand, arm, d.actions, d.tactile, d.success))
+    assert len(still) == 9  # frames 0-7 moved 2 cm each; of the 4 still frames only the last is kept
+    np.testing.assert_array_equal(still.images[-1], d.images[-1])
+    np.testing.assert_array_equal(still.arm_pose[:8], arm[:8])

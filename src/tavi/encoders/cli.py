@@ -57,6 +57,7 @@ def load_or_collect_demos(task: str, n_extra: int, seed: int, cache_dir: Path, p
 
 def train_command(task: str, kind: str, loss: str, out: Path | None = None, demos: int = 19, steps: int = 1500,
                   batch_size: int = 64, lr: float = 3e-4, temperature: float = 0.1, joint_weight: float = 20.0,
+                  phase_window: float = 0.0, drop_still: bool = True,
                   k: int = 5, val_fraction: float = 0.1, seed: int = 0, threads: int | None = 1,
                   max_minutes: float | None = None, logdir: Path | None = None, tactile_repr: str = "image",
                   play_episodes: int = 40, play_steps: int = 42, weights: str | None = None,
@@ -69,6 +70,7 @@ def train_command(task: str, kind: str, loss: str, out: Path | None = None, demo
     out = Path(out) if out else root / task / f"{name}.pt"
     logdir = Path(logdir) if logdir else root / task / "tb" / name
     cfg = TrainConfig(loss=loss, steps=steps, batch_size=batch_size, lr=lr, temperature=temperature,
+                      phase_window=phase_window,
                       joint_weight=joint_weight, k=k, seed=seed, threads=threads, max_minutes=max_minutes,
                       augment=augment)
     if kind == "image":
@@ -80,6 +82,10 @@ def train_command(task: str, kind: str, loss: str, out: Path | None = None, demo
             from .data import split_by_demo
 
             all_demos = load_or_collect_demos(task, demos, seed, root / task / "cache", progress)
+            if drop_still:  # the paper's preprocessing (10 Hz, still transitions removed)
+                from .data import drop_still_frames
+
+                all_demos = [drop_still_frames(d) for d in all_demos]
             train, val = split_by_demo(all_demos, val_fraction, seed)
             enc, _ = train_image_encoder(train, cfg, val, task=task, logdir=logdir, progress=progress)
     elif kind == "tactile":
@@ -183,6 +189,7 @@ def _cmd_train(args) -> int:
         task=args.task, kind=args.kind, loss=args.loss, out=args.out,
         demos=QUICK["demos"] if q else args.demos, steps=QUICK["steps"] if q else args.steps,
         batch_size=args.batch_size, lr=args.lr, temperature=args.temperature, joint_weight=args.joint_weight,
+        phase_window=args.phase_window, drop_still=not args.keep_still,
         k=args.k, val_fraction=args.val_fraction, seed=args.seed, threads=args.threads or None,
         max_minutes=args.max_minutes, logdir=args.logdir, tactile_repr=args.tactile_repr,
         play_episodes=QUICK["play_episodes"] if q else args.play_episodes, play_steps=args.play_steps,
@@ -276,6 +283,10 @@ def add_encoder_commands(subparsers) -> None:
     t.add_argument("--batch-size", type=int, default=64)
     t.add_argument("--lr", type=float, default=3e-4)
     t.add_argument("--temperature", type=float, default=0.1, help="InfoNCE temperature")
+    t.add_argument("--keep-still", action="store_true",
+                   help="train on every 10 Hz frame (default: drop still transitions, as the paper preprocesses)")
+    t.add_argument("--phase-window", type=float, default=0.0,
+                   help="InfoNCE: keys within this fraction of the episode of the anchor's moment are not negatives")
     t.add_argument("--joint-weight", type=float, default=20.0, help="λ of the joint-change loss (tavi)")
     t.add_argument("--k", type=int, default=5, help="time-contrastive offset in subsampled steps")
     t.add_argument("--val-fraction", type=float, default=0.1, help="fraction of demos held out")

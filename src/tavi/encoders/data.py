@@ -101,6 +101,24 @@ def collect_task_demos(task: str, n_extra: int = 19, seed: int = 0, image_size: 
     return demos
 
 
+def drop_still_frames(demo: DemoArrays) -> DemoArrays:
+    """The paper's preprocessing rule for still transitions, applied to a 10 Hz demonstration: keep a frame only
+    once the fingertips (palm frame) or the palm have moved 1 cm along their path since the last kept frame (the
+    first and last frames are kept; :func:`tavi.data.preprocess.keep_mask`).
+
+    Besides being the paper's rule, it keeps the time-contrastive loss well posed: among frames where nothing
+    moves (the end of a demonstration, after the hand has left) it can only learn to tell frames apart by noise.
+    """
+    from ..data.preprocess import PreprocessConfig, keep_mask
+    from ..robot.allegro import fingertip_positions
+
+    keep = np.flatnonzero(keep_mask(fingertip_positions(demo.hand_joints), demo.arm_pose[:, :3], PreprocessConfig()))
+    if len(keep) < 2:
+        keep = np.array([0, len(demo) - 1])
+    return DemoArrays(demo.images[keep], demo.hand_joints[keep], demo.arm_pose[keep], demo.actions[keep],
+                      None if demo.tactile is None else demo.tactile[keep], demo.success)
+
+
 def split_by_demo(demos: list[DemoArrays], val_fraction: float = 0.1,
                   seed: int = 0) -> tuple[list[DemoArrays], list[DemoArrays]]:
     """Split demonstrations (never frames) into train and validation; demo 0 (the expert demo) stays in train.

@@ -11,7 +11,8 @@ from torch import nn
 from .nets import mlp
 
 
-def info_nce(query: torch.Tensor, keys: torch.Tensor, temperature: float = 0.1) -> torch.Tensor:
+def info_nce(query: torch.Tensor, keys: torch.Tensor, temperature: float = 0.1,
+             phase: torch.Tensor | None = None, phase_window: float = 0.0) -> torch.Tensor:
     """InfoNCE (van den Oord et al.) with in-batch negatives, one direction.
 
     ``query[i]`` (z_t) and ``keys[i]`` (z_{t+k}) are a positive pair; the other keys of the batch are the
@@ -19,6 +20,9 @@ def info_nce(query: torch.Tensor, keys: torch.Tensor, temperature: float = 0.1) 
 
     Args:
         query: (B, D) anchors. keys: (B, D) positives.
+        phase: optional (B,) progress of each anchor through its demonstration, in [0, 1]; with ``phase_window``
+            > 0, keys whose anchor lies within that window of phase are left out of the negatives (TCN takes its
+            negatives from other moments of the task, not from the same moment).
     Returns:
         scalar: mean over i of −log softmax_j(cos(q_i, k_j)/τ)[i].
     """
@@ -27,6 +31,12 @@ def info_nce(query: torch.Tensor, keys: torch.Tensor, temperature: float = 0.1) 
     if temperature <= 0:
         raise ValueError(f"temperature must be positive, got {temperature}")
     logits = F.normalize(query, dim=1) @ F.normalize(keys, dim=1).T / temperature
+    if phase is not None and phase_window > 0:
+        # keys at (nearly) the same phase of the task — the same moment of another demonstration — are not
+        # negatives: pushing them apart teaches the encoder to tell demonstrations apart, not task progress
+        same = (phase[:, None] - phase[None, :]).abs() < phase_window
+        same.fill_diagonal_(False)
+        logits = logits.masked_fill(same, float("-inf"))
     return F.cross_entropy(logits, torch.arange(len(query), device=query.device))
 
 

@@ -62,6 +62,9 @@ class TrainConfig:
     seed: int = 0
     threads: int | None = 1
     augment: bool = False
+    # InfoNCE: leave out of the negatives the keys whose anchor is within this fraction of the episode of the
+    # query's (the same moment of another demonstration). 0 = every other key is a negative (in-batch negatives).
+    phase_window: float = 0.0
     extra: dict[str, Any] = field(default_factory=dict)
 
     def __post_init__(self):
@@ -102,6 +105,11 @@ class ScalarLogger:
 
 def _standardise(x: np.ndarray, floor: float = 1e-3) -> tuple[np.ndarray, np.ndarray]:
     return x.mean(0).astype(np.float32), np.maximum(x.std(0), floor).astype(np.float32)
+
+
+def _frame_phase(lengths: list[int]) -> np.ndarray:
+    """Progress t / (T - 1) of every frame of the concatenated demonstrations (float32)."""
+    return np.concatenate([np.arange(T) / max(T - 1, 1) for T in lengths]).astype(np.float32)
 
 
 def _images_tensor(images: np.ndarray, device: torch.device) -> torch.Tensor:
@@ -150,10 +158,12 @@ class _ImageObjective:
             tgt = torch.from_numpy((joint_change_target(data["states"], pairs) - self.t_mean) / self.t_std)
             tgt, pairs_t = tgt.to(self.device), torch.from_numpy(pairs).to(self.device)
 
+            phase = torch.from_numpy(_frame_phase(data["lengths"].tolist())).to(self.device)
+
             def f(rng, b):
                 i = torch.from_numpy(rng.choice(len(pairs), size=min(b, len(pairs)), replace=False)).to(self.device)
                 p = pairs_t[i]
-                return _to_input(imgs[p[:, 0]]), _to_input(imgs[p[:, 1]]), tgt[i]
+                return _to_input(imgs[p[:, 0]]), _to_input(imgs[p[:, 1]]), tgt[i], phase[p[:, 0]]
             return f
         if self.cfg.loss == "bc":
             acts = torch.from_numpy((data["actions"] - self.t_mean) / self.t_std).to(self.device)
@@ -181,12 +191,12 @@ class _ImageObjective:
             x, a = batch
             l = nn.functional.mse_loss(self.modules["head"](self.encoder(x)), a)
             return l, {"bc_mse": l.item()}
-        x_t, x_tk, tgt = batch
+        x_t, x_tk, tgt, phase = batch
         z_t, z_tk = self.encoder(x_t), self.encoder(x_tk)
         parts: dict[str, float] = {}
         total = torch.zeros((), device=self.device)
         if cfg.loss in ("tavi", "contrastive"):
-            nce = info_nce(z_t, z_tk, cfg.temperature)
+            nce = info_nce(z_t, z_tk, cfg.temperature, phase, cfg.phase_window)
             total = total + nce
             parts["infonce"] = nce.item()
         if cfg.loss in ("tavi", "joint"):
