@@ -126,7 +126,7 @@ def cmd_train(args) -> int:
                           reward_features=args.reward_features, episode_frames=args.episode_frames or None,
                           expert_frames=args.expert_frames or None, video_every=args.video_every, agent=agent,
                           residual_dims=tuple(int(d) for d in args.residual_dims.split(",")) if args.residual_dims
-                          else None)
+                          else None, arm_offset_window=args.arm_offset_window, finite_horizon=args.finite_horizon)
         trainer = train_tavi(cfg, args.out)
     h = trainer.history
     last = h[-10:]
@@ -214,6 +214,10 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--batch-size", type=int)
     t.add_argument("--seed-steps", type=int)
     t.add_argument("--ou-steps", type=int)
+    t.add_argument("--arm-offset-window", choices=("episode", "reach"), default="episode",
+                   help="arm offsets on every step, or only through the demo's reach and grasp (then fading out)")
+    t.add_argument("--finite-horizon", action="store_true",
+                   help="the episode's last step is terminal (needed by --agent mc_target=true)")
     t.add_argument("--agent", action="append", metavar="NAME=VALUE",
                    help="any DrQv2Config setting, e.g. --agent noise_hold=10 (repeatable)")
     t.set_defaults(func=cmd_train)
