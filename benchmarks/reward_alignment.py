@@ -5,9 +5,10 @@ For each placement it rolls out, without learning:
 * ``openloop``  — the demonstration replayed (the residual's base policy; mostly failures);
 * ``expert``    — the scripted expert, which succeeds *where the object lies* (its final frame differs from the
                   demonstration's by the placement's offset);
-* ``return``    — the demonstration replayed with the wrist shifted by the object's offset during the approach and
-                  grasp only, then brought back to zero: the object ends where the demonstration left it, which is
-                  what matching the demonstration's last frame asks for;
+* ``return``    — the demonstration replayed with the wrist shifted by the object's offset through the reach and
+                  grasp only, then faded back (the window of ``tavi train --arm-offset-window reach``,
+                  :func:`tavi.learner.residual.demo_reach_window`): the object ends where the demonstration left
+                  it, which is what matching the demonstration's last frame asks for;
 
 and prints each rollout's success and its OT cost (paper default: mean cosine distance of the last 10 frames to
 the demonstration's last frame; the reward is minus a scale times this). Usage::
@@ -24,14 +25,15 @@ import numpy as np
 
 
 def rollout_cost(env, actions_fn, placement, goal, encoder, frames: int = 10) -> tuple[float, bool]:
+    """Mean cosine distance of the rollout's last ``frames`` frames to ``goal`` (1, d), and its success."""
+    from tavi.reward.ot import cosine_cost
+
     obs, _ = env.reset(seed=0, options={"placement": placement})
     images = []
     for t in range(env.task.config.episode_length):
         obs, _, _, _, info = env.step(actions_fn(t))
         images.append(obs["image"])
-    f = encoder.encode(np.stack(images[-frames:]))
-    f = f / np.linalg.norm(f, axis=1, keepdims=True)
-    return float(1 - (f @ goal).mean()), bool(info["success"])
+    return float(cosine_cost(encoder.encode(np.stack(images[-frames:])), goal).mean()), bool(info["success"])
 
 
 def main() -> None:
@@ -47,6 +49,7 @@ def main() -> None:
     from tavi.envs import TaviEnv
     from tavi.envs.dexterous_env import _action_bounds
     from tavi.evaluation import ExpertPolicy, run_episode
+    from tavi.learner.residual import demo_reach_window
 
     torch.set_num_threads(1)
     env = TaviEnv(args.task)
@@ -55,10 +58,8 @@ def main() -> None:
     low, high = _action_bounds()
     demo = run_episode(env, ExpertPolicy(env.task), placement=cfg.nominal, seed=0, record=True)
     acts = np.asarray(demo.actions)
-    goal = enc.encode(demo.observations[-1]["image"][None])[0]
-    goal = goal / np.linalg.norm(goal)
-    # end of the grasp: a few steps after the wrist's lowest point in the first 60 steps
-    grasp_end = int(np.argmin(acts[:60, 18])) + 8
+    goal = enc.encode(demo.observations[-1]["image"][None])
+    window = demo_reach_window(acts, demo.observations)
 
     rows = []
     for p_ in cfg.eval_placements:
@@ -69,8 +70,7 @@ def main() -> None:
 
         def shifted(t):
             a = base(t).copy()
-            w = 1.0 if t <= grasp_end else max(0.0, 1 - (t - grasp_end) / 10)
-            a[16:18] += w * shift
+            a[16:18] += window[min(t, len(window) - 1)] * shift
             a[:19] = np.clip(a[:19], low[:19], high[:19])
             return a
 

@@ -92,10 +92,13 @@ class Actor(nn.Module):
         self.register_buffer("mask", mask)
         self.apply(_init)
 
+    def _mask(self, scale: torch.Tensor | None) -> torch.Tensor:
+        """The offset mask, times ``scale`` (B, action_dim) per sample where given (time-varying masks)."""
+        return self.mask if scale is None else self.mask * scale
+
     def forward(self, obs: torch.Tensor, scale: torch.Tensor | None = None) -> torch.Tensor:
-        """Mean action, masked; ``scale`` (B, action_dim) multiplies the mask per sample (time-varying masks)."""
-        m = self.mask if scale is None else self.mask * scale
-        return torch.tanh(self.policy(self.trunk(obs))) * m
+        """Mean action, masked (see :meth:`_mask`)."""
+        return torch.tanh(self.policy(self.trunk(obs))) * self._mask(scale)
 
     def sample(self, obs: torch.Tensor, std: float, clip: float | None,
                scale: torch.Tensor | None = None) -> torch.Tensor:
@@ -106,7 +109,7 @@ class Actor(nn.Module):
             eps = eps.clamp(-clip, clip)
         x = mu + eps
         x = x - x.detach() + x.detach().clamp(-1.0, 1.0)  # straight-through clamp, as in DrQ-v2
-        return x * (self.mask if scale is None else self.mask * scale)
+        return x * self._mask(scale)
 
 
 class Critic(nn.Module):
@@ -241,7 +244,8 @@ class DrQv2Agent:
         a = self.actor.sample(b["obs"], c.std(step), c.std_clip, b.get("act_scale"))
         q = torch.min(*self.critic(b["obs"], a))
         if c.residual_penalty > 0:
-            penalty = (self.actor(b["obs"], b.get("act_scale")) ** 2).sum(-1).mean() / self.actor.mask.sum().clamp(min=1.0)
+            mu = self.actor(b["obs"], b.get("act_scale"))
+            penalty = (mu ** 2).sum(-1).mean() / self.actor.mask.sum().clamp(min=1.0)
             loss = -q.mean() / q.abs().mean().detach().clamp(min=1e-6) + c.residual_penalty * penalty
         else:
             loss = -q.mean()

@@ -35,7 +35,7 @@ from ..tasks import DEFAULT_TASK, TASK_NAMES, make_task
 from .drqv2 import DrQv2Agent, DrQv2Config
 from .features import POLICY_INPUTS, FeatureExtractor
 from .replay import ReplayBuffer
-from .residual import compose_action, executed_offset, reach_window
+from .residual import compose_action, demo_reach_window, executed_offset
 
 log = logging.getLogger(__name__)
 
@@ -155,10 +155,8 @@ class TaviTrainer:
                            record=True)
         self.demo_actions = np.asarray(demo.actions)
         obs = demo.observations
-        self.arm_weight = np.ones(len(self.demo_actions))
-        if c.arm_offset_window == "reach":
-            touch = np.array([np.abs(o["tactile"][..., 2]).sum() for o in obs[1:]])
-            self.arm_weight = reach_window(self.demo_actions[:, 18], touch)
+        self.arm_weight = demo_reach_window(self.demo_actions, obs) if c.arm_offset_window == "reach" \
+            else np.ones(len(self.demo_actions))
         self.expert_image_feats = self.features.image_features(np.stack([o["image"] for o in obs])) \
             if image_enc is not None else None
         demo_blocks = self._blocks_of(obs, self.expert_image_feats)

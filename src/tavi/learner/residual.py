@@ -138,3 +138,10 @@ def reach_window(base_z: np.ndarray, touch: np.ndarray, fade: int = 10, rise: fl
     lift = contact[0] + int(risen[0])
     t = np.arange(len(z))
     return np.clip(1.0 - (t - lift) / max(fade, 1), 0.0, 1.0)
+
+
+def demo_reach_window(actions: np.ndarray, observations: list[dict], **kwargs) -> np.ndarray:
+    """:func:`reach_window` of a recorded demonstration: its wrist height targets and, after each action, the total
+    normal force on its tactile pads."""
+    touch = np.array([np.abs(o["tactile"][..., 2]).sum() for o in observations[1:]])
+    return reach_window(np.asarray(actions)[:, 18], touch, **kwargs)
