@@ -270,3 +270,27 @@ def test_feature_stats_floor_and_start_block_use_image_statistics():
                       np.zeros((1, 23)), img[:1], start_feats=img[5:6])
     v = fx.vector(other)
     assert np.abs(v).max() < 10
+
+
+def test_self_imitation_pulls_the_actor_to_actions_that_beat_the_critic():
+    """With the critic frozen at ~0, stored actions with a higher MC return pull the actor's mean to them; the same
+    batch with truncated (-inf) or lower returns leaves the actor where the Q term alone puts it."""
+    mask = np.array([1.0, 1.0, 0.0])
+    target = torch.tensor([[0.5, -0.4, 0.0]]).repeat(64, 1)
+
+    def trained(mc: float, sil: float) -> np.ndarray:
+        agent = DrQv2Agent(2, 3, DrQv2Config(hidden_dim=16, feature_dim=8, lr=3e-3, self_imitation=sil,
+                                             actor_zero_init=True, std_start=0.0, std_end=0.0), mask=mask, seed=0)
+        for p in agent.critic.parameters():  # a flat critic: only the SIL term can move the actor
+            p.requires_grad_(False)
+            p.data.zero_()
+        b = {"obs": torch.ones(64, 2), "action": target, "mc_return": torch.full((64,), mc)}
+        for _ in range(200):
+            agent.update_actor(b, step=0)
+        return agent.actor(torch.ones(1, 2))[0].detach().numpy()
+
+    np.testing.assert_allclose(trained(mc=1.0, sil=1.0), [0.5, -0.4, 0.0], atol=0.05)
+    for mc, sil in ((-np.inf, 1.0), (-1.0, 1.0), (1.0, 0.0)):
+        assert np.abs(trained(mc, sil)).max() < 0.05
+    with pytest.raises(ValueError, match="self_imitation"):
+        DrQv2Config(self_imitation=-1.0)

@@ -109,6 +109,24 @@ def _agent_settings(pairs: list[str]) -> dict:
     return out
 
 
+def _add_learner_args(p: argparse.ArgumentParser) -> None:
+    """Options of the online learner shared by ``tavi train`` and ``tavi run``."""
+    p.add_argument("--inputs", default="image,tactile,proprio,base",
+                   help="policy inputs, comma separated subset of image,tactile,proprio,base,start")
+    p.add_argument("--arm-offset-window", choices=("episode", "reach"), default="episode",
+                   help="arm offsets on every step, or only through the demo's reach and grasp (then fading out)")
+    p.add_argument("--finite-horizon", action="store_true",
+                   help="the episode's last step is terminal (needed by --agent mc_target=true)")
+    p.add_argument("--agent", action="append", metavar="NAME=VALUE",
+                   help="any DrQv2Config setting, e.g. --agent noise_hold=10 (repeatable)")
+
+
+def _learner_settings(args) -> dict:
+    """TrainConfig settings from the shared learner options (the agent's as a dict under ``agent``)."""
+    return {"policy_inputs": tuple(args.inputs.split(",")), "arm_offset_window": args.arm_offset_window,
+            "finite_horizon": args.finite_horizon, "agent": _agent_settings(args.agent or [])}
+
+
 def cmd_train(args) -> int:
     from .learner.drqv2 import DrQv2Config
     from .learner.online import TrainConfig, train_tavi
@@ -116,17 +134,18 @@ def cmd_train(args) -> int:
     if args.resume:
         trainer = train_tavi(None, args.out, resume=True)
     else:
-        settings = _agent_settings(args.agent or [])
+        learner = _learner_settings(args)
+        settings = learner.pop("agent")
         settings.update({k: v for k, v in (("lr", args.lr), ("batch_size", args.batch_size),
                                            ("seed_steps", args.seed_steps), ("ou_steps", args.ou_steps))
                          if v is not None})
         agent = DrQv2Config(**settings)
         cfg = TrainConfig(task=args.task, steps=args.steps, seed=args.seed, image_encoder=args.image_encoder,
-                          tactile_encoder=args.tactile_encoder, policy_inputs=tuple(args.inputs.split(",")),
-                          reward_features=args.reward_features, episode_frames=args.episode_frames or None,
-                          expert_frames=args.expert_frames or None, video_every=args.video_every, agent=agent,
+                          tactile_encoder=args.tactile_encoder, reward_features=args.reward_features,
+                          episode_frames=args.episode_frames or None, expert_frames=args.expert_frames or None,
+                          video_every=args.video_every, agent=agent,
                           residual_dims=tuple(int(d) for d in args.residual_dims.split(",")) if args.residual_dims
-                          else None, arm_offset_window=args.arm_offset_window, finite_horizon=args.finite_horizon)
+                          else None, **learner)
         trainer = train_tavi(cfg, args.out)
     h = trainer.history
     last = h[-10:]
@@ -139,7 +158,11 @@ def cmd_train(args) -> int:
 def cmd_run(args) -> int:
     from .pipeline import run_main
 
-    res = run_main(task=args.task, out=args.out, seed=args.seed, quick=args.quick, steps=args.steps)
+    try:
+        res = run_main(task=args.task, out=args.out, seed=args.seed, quick=args.quick, steps=args.steps,
+                       learner=_learner_settings(args))
+    except ValueError as e:  # bad learner settings
+        raise SystemExit(f"error: {e}") from None
     print(json.dumps({k: v for k, v in res.items() if k != "per_episode"}, indent=2))
     return 0
 
@@ -203,8 +226,6 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--seed", type=int, default=0)
     t.add_argument("--image-encoder", help="frozen image encoder file (tavi encoder train)")
     t.add_argument("--tactile-encoder", help="frozen tactile encoder file; default: per-pad force sums")
-    t.add_argument("--inputs", default="image,tactile,proprio,base",
-                   help="policy inputs, comma separated subset of image,tactile,proprio,base")
     t.add_argument("--reward-features", default="image", choices=("image", "tactile", "image+tactile"))
     t.add_argument("--episode-frames", type=int, default=10, help="last N episode frames matched (0: all)")
     t.add_argument("--expert-frames", type=int, default=1, help="against the last K expert frames (0: all)")
@@ -214,12 +235,7 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--batch-size", type=int)
     t.add_argument("--seed-steps", type=int)
     t.add_argument("--ou-steps", type=int)
-    t.add_argument("--arm-offset-window", choices=("episode", "reach"), default="episode",
-                   help="arm offsets on every step, or only through the demo's reach and grasp (then fading out)")
-    t.add_argument("--finite-horizon", action="store_true",
-                   help="the episode's last step is terminal (needed by --agent mc_target=true)")
-    t.add_argument("--agent", action="append", metavar="NAME=VALUE",
-                   help="any DrQv2Config setting, e.g. --agent noise_hold=10 (repeatable)")
+    _add_learner_args(t)
     t.set_defaults(func=cmd_train)
 
     r = sub.add_parser("run", help="the main job: demo, replay, evaluation, summary")
@@ -228,6 +244,7 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--seed", type=int, default=0)
     r.add_argument("--quick", action="store_true", help="tiny sizes: checks the pipeline in well under a minute")
     r.add_argument("--steps", type=int, help="online training env steps (default 10000; 300 with --quick)")
+    _add_learner_args(r)
     r.set_defaults(func=cmd_run)
 
     b = sub.add_parser("bench", help="benchmarks")

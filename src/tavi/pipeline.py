@@ -6,6 +6,7 @@ import json
 import logging
 import os
 import time
+from dataclasses import fields
 from pathlib import Path
 
 import numpy as np
@@ -28,12 +29,16 @@ def write_json(obj, path: str | os.PathLike) -> Path:
 
 
 def run_main(task: str = DEFAULT_TASK, out: str | os.PathLike = "runs/default", seed: int = 0,
-             quick: bool = False, steps: int | None = None, progress: bool = True) -> dict:
+             quick: bool = False, steps: int | None = None, progress: bool = True,
+             learner: dict | None = None) -> dict:
     """The whole method on one task: expert demo → image encoder → online TAVI training → evaluation → report.
 
     Args:
         quick: tiny sizes (encoder and RL steps), to check that everything runs in well under a minute.
         steps: env steps of online training (default 10 000, the paper's ~30-minute budget; 300 with ``quick``).
+        learner: other :class:`~tavi.learner.online.TrainConfig` settings (``policy_inputs``,
+            ``arm_offset_window``, ``finite_horizon``...), with the learner's own under ``agent`` as a dict of
+            :class:`~tavi.learner.drqv2.DrQv2Config` fields; default: the paper's.
 
     Writes into ``out``: ``demo.h5``/``demo.mp4``, ``encoders/``, ``train/`` (the training run), ``eval/`` videos,
     ``results.json`` and ``report.html``.
@@ -41,10 +46,30 @@ def run_main(task: str = DEFAULT_TASK, out: str | os.PathLike = "runs/default", 
     from .encoders.cli import train_command
     from .evaluation.report import write_report
     from .learner.drqv2 import DrQv2Config
+    from .learner.features import OPTIONAL_INPUTS, POLICY_INPUTS
     from .learner.online import TrainConfig, train_tavi
     from .learner.policy import ResidualPolicy
 
     t0 = time.perf_counter()
+    # settings are checked before the demo and the encoder are made
+    n_steps = steps if steps is not None else (300 if quick else 10_000)
+    learner = dict(learner or {})
+    allowed = {f.name for f in fields(TrainConfig)} - {"task", "steps", "seed", "image_encoder", "video_every"}
+    bad = sorted(set(learner) - allowed)
+    if bad:
+        raise ValueError(f"unknown learner settings for tavi run: {bad}; allowed: {sorted(allowed)}")
+    agent = {**({"seed_steps": 100, "ou_steps": 100, "batch_size": 64} if quick else {}), **learner.pop("agent", {})}
+    try:
+        agent_cfg = DrQv2Config(**agent)
+    except TypeError as e:
+        raise ValueError(f"unknown agent setting: {e}") from None
+    inputs = tuple(learner.get("policy_inputs", POLICY_INPUTS))
+    if not inputs or set(inputs) - set(POLICY_INPUTS + OPTIONAL_INPUTS):
+        raise ValueError(f"policy inputs must be a non-empty subset of {POLICY_INPUTS + OPTIONAL_INPUTS}, "
+                         f"got {inputs}")
+    # the remaining settings are checked by a config without the encoder, which is made further down
+    TrainConfig(task=task, steps=n_steps, seed=seed, agent=agent_cfg,
+                **{**learner, "policy_inputs": ("proprio",), "reward_features": "tactile"})
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     env = TaviEnv(task, render_mode="rgb_array")
@@ -62,10 +87,8 @@ def run_main(task: str = DEFAULT_TASK, out: str | os.PathLike = "runs/default", 
     t_enc = time.perf_counter() - t0
 
     # 3. online residual RL with the OT reward
-    n_steps = steps if steps is not None else (300 if quick else 10_000)
-    agent = DrQv2Config(seed_steps=100, ou_steps=100, batch_size=64) if quick else DrQv2Config()
-    cfg = TrainConfig(task=task, steps=n_steps, seed=seed, image_encoder=enc["path"], agent=agent,
-                      video_every=0 if quick else 25)
+    cfg = TrainConfig(task=task, steps=n_steps, seed=seed, image_encoder=enc["path"], agent=agent_cfg,
+                      video_every=0 if quick else 25, **learner)
     trainer = train_tavi(cfg, out / "train", progress=progress)
     t_train = time.perf_counter() - t0 - t_enc
 
@@ -87,7 +110,7 @@ def run_main(task: str = DEFAULT_TASK, out: str | os.PathLike = "runs/default", 
         "env_steps": trainer.global_step, "train_episodes": trainer.episode,
         "train_success_last20": float(np.mean([h["success"] for h in trainer.history[-20:]])),
         "encoder": enc["path"], "wall_s": round(wall, 1), "encoder_s": round(t_enc, 1),
-        "train_s": round(t_train, 1),
+        "train_s": round(t_train, 1), "train_config": cfg.to_dict(),
         "per_episode": {"tavi": tavi_res.per_episode, "openloop": base_res.per_episode},
     }
     write_json(results, out / "results.json")

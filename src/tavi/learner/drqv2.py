@@ -60,10 +60,18 @@ class DrQv2Config:
     # Q term normalised by its mean magnitude as in TD3+BC: the residual stays near the base policy unless the
     # critic's gain outweighs it. 0 (DrQ-v2): no penalty.
     residual_penalty: float = 0.0
+    # Weight of a self-imitation term (Oh et al. 2018, SIL) in the actor's loss: the actor's mean is pulled towards
+    # stored actions whose episode's Monte-Carlo return beat the critic's value of the actor's own action,
+    # weighted by that margin (normalised like the Q term). It makes the few, rare successes of the first episodes
+    # teach the actor directly instead of only through the critic's gradient. Needs ``mc_target``'s stored
+    # returns (finite-horizon episodes). 0 (DrQ-v2): off.
+    self_imitation: float = 0.0
 
     def __post_init__(self):
         if self.noise_hold < 1:
             raise ValueError(f"noise_hold must be >= 1 step, got {self.noise_hold}")
+        if self.self_imitation < 0 or self.residual_penalty < 0:
+            raise ValueError("self_imitation and residual_penalty must be >= 0")
 
     def std(self, step: int) -> float:
         """Linear schedule from ``std_start`` to ``std_end`` over ``std_steps`` env steps."""
@@ -243,16 +251,28 @@ class DrQv2Agent:
         c = self.config
         a = self.actor.sample(b["obs"], c.std(step), c.std_clip, b.get("act_scale"))
         q = torch.min(*self.critic(b["obs"], a))
-        if c.residual_penalty > 0:
+        metrics = {}
+        if c.residual_penalty > 0 or c.self_imitation > 0:
+            q_scale = q.abs().mean().detach().clamp(min=1e-6)
+            n_dims = self.actor.mask.sum().clamp(min=1.0)
             mu = self.actor(b["obs"], b.get("act_scale"))
-            penalty = (mu ** 2).sum(-1).mean() / self.actor.mask.sum().clamp(min=1.0)
-            loss = -q.mean() / q.abs().mean().detach().clamp(min=1e-6) + c.residual_penalty * penalty
+            loss = -q.mean() / q_scale
+            if c.residual_penalty > 0:
+                loss = loss + c.residual_penalty * (mu ** 2).sum(-1).mean() / n_dims
+            if c.self_imitation > 0:
+                with torch.no_grad():
+                    value = torch.min(*self.critic(b["obs"], mu))[:, 0]
+                    # -inf returns (truncated episodes) give a zero weight
+                    weight = torch.nan_to_num((b["mc_return"] - value).clamp(min=0.0), posinf=0.0) / q_scale
+                sil = (weight * ((mu - b["action"]) ** 2).sum(-1)).mean() / n_dims
+                loss = loss + c.self_imitation * sil
+                metrics = {"sil_loss": sil.item(), "sil_fraction": (weight > 0).float().mean().item()}
         else:
             loss = -q.mean()
         self.actor_opt.zero_grad(set_to_none=True)
         loss.backward()
         self.actor_opt.step()
-        return {"actor_loss": loss.item()}
+        return {"actor_loss": loss.item(), **metrics}
 
     @torch.no_grad()
     def soft_update_target(self) -> None:

@@ -85,9 +85,9 @@ class TrainConfig:
         self.policy_inputs = tuple(self.policy_inputs)
         if self.arm_offset_window not in ARM_OFFSET_WINDOWS:
             raise ValueError(f"arm_offset_window must be one of {ARM_OFFSET_WINDOWS}, got {self.arm_offset_window!r}")
-        if self.agent.mc_target and not self.finite_horizon:
-            raise ValueError("agent.mc_target needs finite_horizon=True (Monte-Carlo returns of truncated episodes "
-                             "are not returns of the task)")
+        if (self.agent.mc_target or self.agent.self_imitation > 0) and not self.finite_horizon:
+            raise ValueError("agent.mc_target and agent.self_imitation need finite_horizon=True (Monte-Carlo "
+                             "returns of truncated episodes are not returns of the task)")
         if self.residual_dims is not None:
             self.residual_dims = tuple(int(d) for d in self.residual_dims)
             if not self.residual_dims or any(not 0 <= d < 22 for d in self.residual_dims):
