@@ -8,7 +8,7 @@ from tavi.pipeline import run_main
 def test_bad_learner_settings_fail_before_anything_is_made(tmp_path):
     out = tmp_path / "run"
     for learner, msg in (({"no_such": 1}, "unknown learner settings"),
-                         ({"agent": {"no_such": 1}}, "unknown agent setting"),
+                         ({"agent": {"no_such": 1}}, "unknown agent or held_offset setting"),
                          ({"policy_inputs": ("image", "smell")}, "policy inputs"),
                          ({"agent": {"mc_target": True}}, "finite_horizon"),
                          ({"arm_offset_window": "sometimes"}, "arm_offset_window")):

@@ -47,6 +47,7 @@ def run_main(task: str = DEFAULT_TASK, out: str | os.PathLike = "runs/default", 
     from .evaluation.report import write_report
     from .learner.drqv2 import DrQv2Config
     from .learner.features import OPTIONAL_INPUTS, POLICY_INPUTS
+    from .learner.held_offset import HeldOffsetConfig
     from .learner.online import TrainConfig, train_tavi
     from .learner.policy import ResidualPolicy
 
@@ -61,8 +62,10 @@ def run_main(task: str = DEFAULT_TASK, out: str | os.PathLike = "runs/default", 
     agent = {**({"seed_steps": 100, "ou_steps": 100, "batch_size": 64} if quick else {}), **learner.pop("agent", {})}
     try:
         agent_cfg = DrQv2Config(**agent)
+        if isinstance(learner.get("held_offset"), dict):
+            learner["held_offset"] = HeldOffsetConfig(**learner["held_offset"])
     except TypeError as e:
-        raise ValueError(f"unknown agent setting: {e}") from None
+        raise ValueError(f"unknown agent or held_offset setting: {e}") from None
     inputs = tuple(learner.get("policy_inputs", POLICY_INPUTS))
     if not inputs or set(inputs) - set(POLICY_INPUTS + OPTIONAL_INPUTS):
         raise ValueError(f"policy inputs must be a non-empty subset of {POLICY_INPUTS + OPTIONAL_INPUTS}, "

@@ -158,6 +158,8 @@ class OUNoise:
 class DrQv2Agent:
     """The learner. Actions are in actor units, [-1, 1]^action_dim, zero on masked dims."""
 
+    per_step_updates = True
+
     def __init__(self, obs_dim: int, action_dim: int, config: DrQv2Config = DrQv2Config(),
                  mask: np.ndarray | None = None, device: str | None = None, seed: int = 0):
         self.config = config
@@ -210,6 +212,10 @@ class DrQv2Agent:
     def episode_start(self) -> None:
         self.ou.reset()
         self.held_age = 0
+
+    def end_episode(self, episode_return: float) -> dict[str, float]:
+        """Nothing to do: DrQ-v2 learns from the replay buffer at every step."""
+        return {}
 
     # ------------------------------------------------------------------------------------------------ updates
     def update(self, batch: dict[str, np.ndarray], step: int) -> dict[str, float]:

@@ -103,6 +103,18 @@ class FeatureExtractor:
                 raise ValueError("the start block needs the demonstration's image features")
             self.stats["start"] = stats(np.asarray(src, dtype=np.float32))
 
+    def block_slice(self, name: str) -> slice:
+        """Where block ``name`` lies in :meth:`vector`'s output (needs the fitted stats)."""
+        if name not in self.inputs:
+            raise ValueError(f"{name!r} is not a policy input ({self.inputs})")
+        start = 0
+        for k in self.inputs:
+            n = len(self.stats[k][0])
+            if k == name:
+                return slice(start, start + n)
+            start += n
+        raise AssertionError("unreachable")
+
     def vector(self, blocks: dict[str, np.ndarray]) -> np.ndarray:
         """Normalised, concatenated policy input (N, dim)."""
         parts = []

@@ -34,6 +34,7 @@ from ..reward import OTRewarder, RewardConfig
 from ..tasks import DEFAULT_TASK, TASK_NAMES, make_task
 from .drqv2 import DrQv2Agent, DrQv2Config
 from .features import POLICY_INPUTS, FeatureExtractor
+from .held_offset import HeldOffsetAgent, HeldOffsetConfig
 from .replay import ReplayBuffer
 from .residual import compose_action, demo_reach_window, executed_offset
 
@@ -41,6 +42,9 @@ log = logging.getLogger(__name__)
 
 REWARD_FEATURES = ("image", "tactile", "image+tactile")
 ARM_OFFSET_WINDOWS = ("episode", "reach")
+#: "drqv2": the paper's per-step learner; "held_offset": one offset per episode from the first frame, held
+#: (tavi.learner.held_offset; beyond the paper).
+LEARNERS = ("drqv2", "held_offset")
 CHECKPOINT = "checkpoint.pt"
 
 
@@ -68,7 +72,9 @@ class TrainConfig:
     # and grasp, up to where it lifts what it touched, then fading out: see tavi.learner.residual.reach_window).
     arm_offset_window: str = "episode"
     torch_threads: int = 1
+    learner: str = "drqv2"
     agent: DrQv2Config = field(default_factory=DrQv2Config)
+    held_offset: HeldOffsetConfig = field(default_factory=HeldOffsetConfig)
 
     def __post_init__(self):
         if self.task not in TASK_NAMES:
@@ -83,6 +89,11 @@ class TrainConfig:
         if self.steps < 1:
             raise ValueError(f"steps must be positive, got {self.steps}")
         self.policy_inputs = tuple(self.policy_inputs)
+        if self.learner not in LEARNERS:
+            raise ValueError(f"learner must be one of {LEARNERS}, got {self.learner!r}")
+        if self.learner == "held_offset" and not {"image", "start"} & set(self.policy_inputs):
+            raise ValueError("the held_offset learner picks its offset from the first frame's image features: "
+                             "policy inputs must include image or start")
         if self.arm_offset_window not in ARM_OFFSET_WINDOWS:
             raise ValueError(f"arm_offset_window must be one of {ARM_OFFSET_WINDOWS}, got {self.arm_offset_window!r}")
         if (self.agent.mc_target or self.agent.self_imitation > 0) and not self.finite_horizon:
@@ -103,6 +114,7 @@ class TrainConfig:
     def from_dict(cls, d: dict) -> "TrainConfig":
         d = dict(d)
         d["agent"] = DrQv2Config(**d.get("agent", {}))
+        d["held_offset"] = HeldOffsetConfig(**d.get("held_offset", {}))
         known = {f.name for f in fields(cls)}
         unknown = set(d) - known
         if unknown:
@@ -145,6 +157,13 @@ class TaviTrainer:
         if c.residual_dims is not None:
             self.mask = np.zeros(23)
             self.mask[list(c.residual_dims)] = 1.0
+        elif c.learner == "held_offset":
+            # A finger offset held for the whole episode is not what the fingers need: by default this learner
+            # moves only the arm dims of the task's mask.
+            self.mask[:16] = 0.0
+            if not self.mask.any():
+                raise ValueError(f"task {c.task} has no arm dims in its residual mask; give residual_dims for the "
+                                 "held_offset learner")
         self.scale = self.task.config.offset_scale.astype(np.float64)
         self.pivot = self.task.config.rotation_pivot
         image_enc, tactile_enc = _load_encoder(c.image_encoder), _load_encoder(c.tactile_encoder)
@@ -164,7 +183,12 @@ class TaviTrainer:
         self.rewarder = OTRewarder(self.reward_features_of(obs, self.expert_image_feats),
                                    RewardConfig(c.episode_frames, c.expert_frames, c.reward_reg))
         obs_dim = self.features.vector(demo_blocks).shape[1]
-        self.agent = DrQv2Agent(obs_dim, 23, c.agent, mask=self.mask, seed=c.seed)
+        if c.learner == "held_offset":
+            block = "start" if "start" in c.policy_inputs else "image"
+            self.agent = HeldOffsetAgent(obs_dim, 23, c.held_offset, mask=self.mask,
+                                         context=self.features.block_slice(block), seed=c.seed)
+        else:
+            self.agent = DrQv2Agent(obs_dim, 23, c.agent, mask=self.mask, seed=c.seed)
         self.buffer = ReplayBuffer(obs_dim, 23, min(c.agent.buffer_size, c.steps + 1000), c.agent.nstep,
                                    c.agent.discount)
         self.rng = np.random.default_rng(c.seed + 1)  # replay sampling
@@ -236,7 +260,8 @@ class TaviTrainer:
                 frames.append(env.render())
             if train:
                 self.global_step += 1
-                if self.global_step >= c.agent.seed_steps and len(self.buffer) >= c.agent.batch_size:
+                if self.agent.per_step_updates and self.global_step >= c.agent.seed_steps \
+                        and len(self.buffer) >= c.agent.batch_size:
                     metrics = self.agent.update(self.buffer.sample(c.agent.batch_size, self.rng),
                                                 self.global_step) or metrics
             if truncated:
@@ -247,6 +272,7 @@ class TaviTrainer:
         if train:
             self.buffer.add_episode(np.stack(vecs), np.stack(offsets), rewards, terminated=c.finite_horizon,
                                    act_scale=np.stack(scales))
+            metrics.update(self.agent.end_episode(float(rewards.sum())))
         success = bool(info["success"])
         key = "success" if success else "failure"
         self.examples[key] = {"cost": rinfo["cost"].tolist(), "plan": rinfo["plan"].tolist(),

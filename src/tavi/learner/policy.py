@@ -33,7 +33,7 @@ class ResidualPolicy:
         return self.config.task
 
     def reset(self, placement: Placement) -> None:
-        pass
+        self.trainer.agent.episode_start()
 
     def act(self, obs: dict, step: int) -> np.ndarray:
         tr = self.trainer

@@ -1,0 +1,103 @@
+import numpy as np
+import pytest
+import torch
+
+from tavi.encoders.encoder import Encoder, save_encoder
+from tavi.learner.held_offset import HeldOffsetAgent, HeldOffsetConfig
+from tavi.learner.online import TrainConfig, train_tavi
+from tavi.learner.policy import ResidualPolicy
+
+FAST = HeldOffsetConfig(ensemble=3, fit_steps=150, candidates=1024, seed_episodes=8, context_dims=4)
+
+
+def _bandit_episode(agent, feats, latent, eval_mode=False):
+    agent.episode_start()
+    a = agent.act(feats, step=0, eval_mode=eval_mode)
+    return a, -float(((a[[1, 3]] - latent) ** 2).sum())
+
+
+def test_learns_a_contextual_offset_from_feature_vectors():
+    """A synthetic bandit: 12-d 'image features' are a fixed linear image of a 2-d latent (the object's offset)
+    plus noise; the return is minus the squared error of the offset. After 40 episodes (30 random) the evaluation offset
+    follows the latent on unseen contexts, which the base policy (offset 0) does not."""
+    rng = np.random.default_rng(0)
+    embed = rng.normal(size=(2, 12))
+    mask = np.array([0, 1, 0, 1, 0], float)
+    agent = HeldOffsetAgent(12, 5, HeldOffsetConfig(ensemble=2, fit_steps=100, hidden_dim=32, candidates=1024,
+                                                    seed_episodes=30, context_dims=4), mask=mask, seed=0)
+    for _ in range(40):
+        z = rng.uniform(-0.8, 0.8, 2)
+        a, ret = _bandit_episode(agent, z @ embed + 0.01 * rng.normal(size=12), z)
+        assert a[0] == a[2] == a[4] == 0.0
+        agent.end_episode(ret)
+    errs = []
+    for _ in range(20):
+        z = rng.uniform(-0.7, 0.7, 2)
+        a, _ = _bandit_episode(agent, z @ embed, z, eval_mode=True)
+        errs.append(np.abs(a[[1, 3]] - z).mean())
+    assert np.mean(errs) < 0.2  # the base policy's error here is ~0.35
+
+
+def test_offset_is_held_through_the_episode_and_scaled_per_step():
+    agent = HeldOffsetAgent(4, 3, FAST, mask=np.array([1.0, 0.0, 1.0]), seed=1)
+    agent.episode_start()
+    first = agent.act(np.ones(4), step=0)
+    later = agent.act(np.zeros(4), step=5, scale=np.array([0.5, 1.0, 0.0]))
+    np.testing.assert_allclose(later, first * [0.5, 1.0, 0.0])
+    assert first[1] == 0.0 and np.abs(first).max() <= 1.0
+    agent.episode_start()
+    assert np.all(agent.act(np.ones(4), 0, eval_mode=True) == 0.0)  # not fitted yet: the base policy
+    with pytest.raises(ValueError, match="no dims"):
+        HeldOffsetAgent(4, 3, FAST, mask=np.zeros(3))
+    with pytest.raises(ValueError, match="ensemble"):
+        HeldOffsetConfig(ensemble=0)
+
+
+def test_state_round_trip_gives_the_same_choices():
+    rng = np.random.default_rng(2)
+    agent = HeldOffsetAgent(6, 2, FAST, seed=3)
+    for _ in range(10):
+        agent.episode_start()
+        agent.act(rng.normal(size=6), 0)
+        agent.end_episode(float(rng.normal()))
+    copy = HeldOffsetAgent(6, 2, FAST, seed=99)
+    copy.load_state_dict(agent.state_dict())
+    x = rng.normal(size=6)
+    np.testing.assert_allclose(copy.values(x, copy.candidates[:50]), agent.values(x, agent.candidates[:50]),
+                               rtol=1e-5)
+    for ag in (agent, copy):
+        ag.episode_start()
+    np.testing.assert_allclose(copy.act(x, 0), agent.act(x, 0))  # the RNG state travelled too
+
+
+@pytest.fixture(scope="module")
+def image_encoder(tmp_path_factory):
+    torch.manual_seed(0)
+    path = tmp_path_factory.mktemp("enc") / "image.pt"
+    save_encoder(Encoder({"modality": "image", "backbone": "small_cnn", "image_size": 84, "out_dim": 16}), path)
+    return str(path)
+
+
+def test_training_run_with_the_held_offset_learner(image_encoder, tmp_path):
+    cfg = TrainConfig(task="sponge_flipping", image_encoder=image_encoder, video_every=0, learner="held_offset",
+                      arm_offset_window="reach", finite_horizon=True,
+                      held_offset=HeldOffsetConfig(seed_episodes=2, ensemble=2, fit_steps=20, candidates=64))
+    tr = train_tavi(cfg, tmp_path / "run", progress=False, max_episodes=2)
+    assert np.flatnonzero(tr.mask).tolist() == [16, 17]  # the arm dims of the task's mask
+    assert len(tr.agent.returns) == 2 and len(tr.agent.critics) == 2
+    assert tr.agent.contexts[0].shape == (16,)  # the image block of the policy input at step 0
+    # executed offsets: constant on the arm during the reach, none on the fingers
+    act = tr.buffer.action[: tr.task.config.episode_length]
+    assert np.all(act[:, :16] == 0) and np.allclose(act[:10, 16:18], act[0, 16:18])
+    resumed = train_tavi(None, tmp_path / "run", resume=True, progress=False, max_episodes=1)
+    assert len(resumed.agent.returns) == 3
+    policy = ResidualPolicy(tmp_path / "run")
+    obs = tr.env.reset(seed=0)[0]
+    policy.reset(None)
+    a0 = policy.act(obs, 0)
+    assert a0.shape == (23,) and np.isfinite(a0).all()
+    with pytest.raises(ValueError, match="image or start"):
+        TrainConfig(task="sponge_flipping", image_encoder=image_encoder, learner="held_offset",
+                    policy_inputs=("proprio",))
+    with pytest.raises(ValueError, match="learner must be"):
+        TrainConfig(task="sponge_flipping", image_encoder=image_encoder, learner="ppo")
