@@ -3,16 +3,18 @@ import pytest
 import torch
 
 from tavi.encoders.encoder import Encoder, save_encoder
-from tavi.learner.held_offset import HeldOffsetAgent, HeldOffsetConfig
+from tavi.learner.held_offset import HeldOffsetAgent, HeldOffsetConfig, image_change_moments
 from tavi.learner.online import TrainConfig, train_tavi
 from tavi.learner.policy import ResidualPolicy
 
-FAST = HeldOffsetConfig(ensemble=3, fit_steps=150, candidates=1024, seed_episodes=8, context_dims=4)
+FAST = HeldOffsetConfig(context="features", ensemble=3, fit_steps=150, candidates=1024, seed_episodes=8,
+                        context_dims=4)
 
 
 def _bandit_episode(agent, feats, latent, eval_mode=False):
     agent.episode_start()
-    a = agent.act(feats, step=0, eval_mode=eval_mode)
+    agent.set_context(feats)
+    a = agent.act(None, step=0, eval_mode=eval_mode)
     return a, -float(((a[[1, 3]] - latent) ** 2).sum())
 
 
@@ -23,7 +25,7 @@ def test_learns_a_contextual_offset_from_feature_vectors():
     rng = np.random.default_rng(0)
     embed = rng.normal(size=(2, 12))
     mask = np.array([0, 1, 0, 1, 0], float)
-    agent = HeldOffsetAgent(12, 5, HeldOffsetConfig(ensemble=2, fit_steps=100, hidden_dim=32, candidates=1024,
+    agent = HeldOffsetAgent(12, 5, HeldOffsetConfig(context="features", ensemble=2, fit_steps=100, hidden_dim=32, candidates=1024,
                                                     seed_episodes=30, context_dims=4), mask=mask, seed=0)
     for _ in range(40):
         z = rng.uniform(-0.8, 0.8, 2)
@@ -41,16 +43,39 @@ def test_learns_a_contextual_offset_from_feature_vectors():
 def test_offset_is_held_through_the_episode_and_scaled_per_step():
     agent = HeldOffsetAgent(4, 3, FAST, mask=np.array([1.0, 0.0, 1.0]), seed=1)
     agent.episode_start()
+    with pytest.raises(ValueError, match="set_context"):
+        agent.act(np.ones(4), step=0)
+    agent.set_context(np.ones(4))
     first = agent.act(np.ones(4), step=0)
     later = agent.act(np.zeros(4), step=5, scale=np.array([0.5, 1.0, 0.0]))
     np.testing.assert_allclose(later, first * [0.5, 1.0, 0.0])
     assert first[1] == 0.0 and np.abs(first).max() <= 1.0
     agent.episode_start()
+    agent.set_context(np.ones(4))
     assert np.all(agent.act(np.ones(4), 0, eval_mode=True) == 0.0)  # not fitted yet: the base policy
     with pytest.raises(ValueError, match="no dims"):
         HeldOffsetAgent(4, 3, FAST, mask=np.zeros(3))
     with pytest.raises(ValueError, match="ensemble"):
         HeldOffsetConfig(ensemble=0)
+    with pytest.raises(ValueError, match="context"):
+        HeldOffsetConfig(context="object_pose")
+
+
+def test_image_change_moments_locate_what_moved():
+    ref = np.zeros((40, 60, 3), np.uint8)
+    ref[10:14, 10:16] = 200  # the object where the demonstration had it
+    img = np.zeros_like(ref)
+    img[20:24, 40:46] = 200  # ... and where it is now
+    m = image_change_moments(img, ref)
+    # two equal blobs: the centroid is their midpoint (x: columns 10-15 and 40-45, y: rows 10-13 and 20-23)
+    np.testing.assert_allclose(m[:2], [(13 + 43) / 2 / 60, (12 + 22) / 2 / 40], atol=1e-6)
+    assert m[2] > 0 and m[3] > m[4] > 0  # spread more along x than along y
+    assert np.all(image_change_moments(ref, ref) == 0)
+    faint = ref.copy()
+    faint[0, 0] = 5  # below the threshold: not a change
+    assert np.all(image_change_moments(faint, ref) == 0)
+    with pytest.raises(ValueError, match="same"):
+        image_change_moments(img[:, :30], ref)
 
 
 def test_state_round_trip_gives_the_same_choices():
@@ -58,7 +83,8 @@ def test_state_round_trip_gives_the_same_choices():
     agent = HeldOffsetAgent(6, 2, FAST, seed=3)
     for _ in range(10):
         agent.episode_start()
-        agent.act(rng.normal(size=6), 0)
+        agent.set_context(rng.normal(size=6))
+        agent.act(None, 0)
         agent.end_episode(float(rng.normal()))
     copy = HeldOffsetAgent(6, 2, FAST, seed=99)
     copy.load_state_dict(agent.state_dict())
@@ -67,7 +93,8 @@ def test_state_round_trip_gives_the_same_choices():
                                rtol=1e-5)
     for ag in (agent, copy):
         ag.episode_start()
-    np.testing.assert_allclose(copy.act(x, 0), agent.act(x, 0))  # the RNG state travelled too
+        ag.set_context(x)
+    np.testing.assert_allclose(copy.act(None, 0), agent.act(None, 0))  # the RNG state travelled too
 
 
 @pytest.fixture(scope="module")
@@ -85,7 +112,8 @@ def test_training_run_with_the_held_offset_learner(image_encoder, tmp_path):
     tr = train_tavi(cfg, tmp_path / "run", progress=False, max_episodes=2)
     assert np.flatnonzero(tr.mask).tolist() == [16, 17]  # the arm dims of the task's mask
     assert len(tr.agent.returns) == 2 and len(tr.agent.critics) == 2
-    assert tr.agent.contexts[0].shape == (16,)  # the image block of the policy input at step 0
+    assert tr.agent.contexts[0].shape == (6,)  # image-change moments of the first frame
+    assert tr.agent.contexts[0][2] > 0  # the sponge is not where the demonstration had it
     # executed offsets: constant on the arm during the reach, none on the fingers
     act = tr.buffer.action[: tr.task.config.episode_length]
     assert np.all(act[:, :16] == 0) and np.allclose(act[:10, 16:18], act[0, 16:18])
@@ -98,6 +126,6 @@ def test_training_run_with_the_held_offset_learner(image_encoder, tmp_path):
     assert a0.shape == (23,) and np.isfinite(a0).all()
     with pytest.raises(ValueError, match="image or start"):
         TrainConfig(task="sponge_flipping", image_encoder=image_encoder, learner="held_offset",
-                    policy_inputs=("proprio",))
+                    policy_inputs=("proprio",), held_offset=HeldOffsetConfig(context="features"))
     with pytest.raises(ValueError, match="learner must be"):
         TrainConfig(task="sponge_flipping", image_encoder=image_encoder, learner="ppo")

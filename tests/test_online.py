@@ -112,6 +112,12 @@ def test_cli_agent_settings_are_typed_and_checked():
         _agent_settings(["mc_target=maybe"])
     with pytest.raises(SystemExit, match="expects an int"):
         _agent_settings(["noise_hold=1.5"])
+    from tavi.learner.held_offset import HeldOffsetConfig
+
+    assert _agent_settings(["context=features", "ensemble=3"], HeldOffsetConfig, "--held-offset") == {
+        "context": "features", "ensemble": 3}
+    with pytest.raises(SystemExit, match="--held-offset expects NAME=VALUE"):
+        _agent_settings(["noise_hold=3"], HeldOffsetConfig, "--held-offset")
 
 
 def test_reach_window_confines_arm_offsets_to_the_grasp(image_encoder, tmp_path):

@@ -83,29 +83,33 @@ def cmd_eval(args) -> int:
     return 0
 
 
-def _agent_settings(pairs: list[str]) -> dict:
-    """``["noise_hold=95", "mc_target=true"]`` -> typed DrQv2Config settings; unknown names are errors."""
+def _agent_settings(pairs: list[str], cls=None, flag: str = "--agent") -> dict:
+    """``["noise_hold=95", "mc_target=true"]`` -> typed settings of the dataclass ``cls`` (default DrQv2Config);
+    unknown names and values of the wrong type are errors."""
     from dataclasses import fields
 
     from .learner.drqv2 import DrQv2Config
 
-    types = {f.name: f.type for f in fields(DrQv2Config)}
+    cls = cls or DrQv2Config
+    types = {f.name: f.type for f in fields(cls)}
     out = {}
     for pair in pairs:
         name, sep, value = pair.partition("=")
         if not sep or name not in types:
-            raise SystemExit(f"error: --agent expects NAME=VALUE with NAME one of {', '.join(types)}; got {pair!r}")
+            raise SystemExit(f"error: {flag} expects NAME=VALUE with NAME one of {', '.join(types)}; got {pair!r}")
         kind = types[name] if isinstance(types[name], str) else types[name].__name__
         try:
             if kind == "bool":
                 if value.lower() not in ("true", "false", "1", "0"):
                     raise ValueError(value)
                 out[name] = value.lower() in ("true", "1")
+            elif kind == "str":
+                out[name] = value
             else:
                 out[name] = int(value) if kind == "int" else float(value)
         except ValueError:
             article = "an" if kind == "int" else "a"
-            raise SystemExit(f"error: --agent {name} expects {article} {kind}, got {value!r}") from None
+            raise SystemExit(f"error: {flag} {name} expects {article} {kind}, got {value!r}") from None
     return out
 
 
@@ -119,12 +123,24 @@ def _add_learner_args(p: argparse.ArgumentParser) -> None:
                    help="the episode's last step is terminal (needed by --agent mc_target=true)")
     p.add_argument("--agent", action="append", metavar="NAME=VALUE",
                    help="any DrQv2Config setting, e.g. --agent noise_hold=10 (repeatable)")
+    p.add_argument("--learner", choices=("drqv2", "held_offset"), default="drqv2",
+                   help="drqv2 (the paper's) or held_offset (one arm offset per episode from the first frame)")
+    p.add_argument("--held-offset", action="append", metavar="NAME=VALUE",
+                   help="any HeldOffsetConfig setting, e.g. --held-offset context=features (repeatable)")
 
 
 def _learner_settings(args) -> dict:
     """TrainConfig settings from the shared learner options (the agent's as a dict under ``agent``)."""
+    from .learner.held_offset import HeldOffsetConfig
+
+    held = _agent_settings(args.held_offset or [], HeldOffsetConfig, "--held-offset")
+    try:
+        held_cfg = HeldOffsetConfig(**held)
+    except ValueError as e:
+        raise SystemExit(f"error: {e}") from None
     return {"policy_inputs": tuple(args.inputs.split(",")), "arm_offset_window": args.arm_offset_window,
-            "finite_horizon": args.finite_horizon, "agent": _agent_settings(args.agent or [])}
+            "finite_horizon": args.finite_horizon, "agent": _agent_settings(args.agent or []),
+            "learner": args.learner, "held_offset": held_cfg}
 
 
 def cmd_train(args) -> int:

@@ -5,10 +5,13 @@ when what the base policy gets wrong is *where the object lies* (a grasp to shif
 for the whole reach), that is a contextual bandit: context = the first frame, action = the offset, payoff = the
 episode's OT return. This learner solves that bandit directly:
 
-* **context**: the first frame's image features (the policy input's ``start`` block, else its ``image`` block at
-  step 0), projected on their first ``context_dims`` principal components, refitted on the first frames of all
-  training episodes so far (unsupervised; no object state is ever used). The projection is not whitened: the
-  components keep their relative scale, so low-variance ones weigh little.
+* **context** (``context``), from the first frame only, never from object state:
+  ``"image_change"`` (default): where the first frame differs from the demonstration's first frame — the centroid,
+  mass and second moments of the pixels that changed (the robot starts at the same home pose, so what changed is
+  the object: its old and new place), standardised with the statistics of the training episodes so far;
+  ``"features"``: the first frame's image features (the policy input's ``start`` block, else its ``image`` block
+  at step 0) projected on their first ``context_dims`` principal components, refitted on the first frames of all
+  training episodes so far. That projection is not whitened: the components keep their relative scale.
 * **critic**: a bootstrapped ensemble of small MLPs ``Q(context, offset) -> episode return``, refitted from scratch
   on every episode so far after each episode (returns standardised).
 * **acting**: in training, Thompson sampling: one ensemble member drawn per episode, its best offset among a fixed
@@ -32,9 +35,37 @@ from torch import nn
 from .._device import pick_device
 
 
+CONTEXTS = ("image_change", "features")
+
+
+def image_change_moments(image: np.ndarray, reference: np.ndarray, threshold: float = 30.0) -> np.ndarray:
+    """(6,) moments of where ``image`` differs from ``reference`` (uint8 (H, W, 3) each): the change mask is the
+    pixels whose summed absolute channel difference exceeds ``threshold``, weighted by that difference; returns its
+    centroid (x, y as fractions of the width and height), its mass (the mean weight over the image, in 0..3) and
+    its second central moments (xx, yy, xy). All zeros when nothing changed."""
+    a, b = np.asarray(image), np.asarray(reference)
+    if a.shape != b.shape or a.ndim != 3:
+        raise ValueError(f"image_change_moments needs two images of the same (H, W, C) shape, got {a.shape} and "
+                         f"{b.shape}")
+    d = np.abs(a.astype(np.float32) - b.astype(np.float32)).sum(-1) / 255.0
+    d = np.where(d > threshold / 255.0, d, 0.0)
+    m = float(d.sum())
+    if m <= 0:
+        return np.zeros(6)
+    h, w = d.shape
+    y, x = np.mgrid[0:h, 0:w]
+    x, y = (x + 0.5) / w, (y + 0.5) / h
+    cx, cy = float((d * x).sum() / m), float((d * y).sum() / m)
+    return np.array([cx, cy, m / (h * w), float((d * (x - cx) ** 2).sum() / m), float((d * (y - cy) ** 2).sum() / m),
+                     float((d * (x - cx) * (y - cy)).sum() / m)])
+
+
 @dataclass(frozen=True)
 class HeldOffsetConfig:
-    context_dims: int = 8  # principal components of the first frame's image features
+    context: str = "image_change"  # or "features"
+    change_threshold: float = 30.0  # image_change: summed |RGB difference| (0-765) that counts as changed
+    change_moments: int = 6  # image_change: how many of the moments (centroid x, y, mass, xx, yy, xy) to use
+    context_dims: int = 8  # features: principal components of the first frame's image features
     ensemble: int = 5  # critics in the bootstrapped ensemble
     hidden_dim: int = 64
     fit_steps: int = 300  # full-batch Adam steps per critic per refit
@@ -44,9 +75,13 @@ class HeldOffsetConfig:
     candidates: int = 4096  # candidate offsets searched for the best (a fixed set, drawn once)
 
     def __post_init__(self):
-        for f in ("context_dims", "ensemble", "hidden_dim", "fit_steps", "seed_episodes", "candidates"):
+        for f in ("change_moments", "context_dims", "ensemble", "hidden_dim", "fit_steps", "seed_episodes", "candidates"):
             if getattr(self, f) < 1:
                 raise ValueError(f"held_offset.{f} must be >= 1, got {getattr(self, f)}")
+        if self.change_moments > 6:
+            raise ValueError(f"held_offset.change_moments must be 1..6, got {self.change_moments}")
+        if self.context not in CONTEXTS:
+            raise ValueError(f"held_offset.context must be one of {CONTEXTS}, got {self.context!r}")
         if self.lr <= 0 or self.weight_decay < 0:
             raise ValueError("held_offset.lr must be > 0 and held_offset.weight_decay >= 0")
 
@@ -64,8 +99,7 @@ class HeldOffsetAgent:
     per_step_updates = False
 
     def __init__(self, obs_dim: int, action_dim: int, config: HeldOffsetConfig = HeldOffsetConfig(),
-                 mask: np.ndarray | None = None, context: slice | None = None, device: str | None = None,
-                 seed: int = 0):
+                 mask: np.ndarray | None = None, device: str | None = None, seed: int = 0):
         self.config = c = config
         self.device = pick_device(device)
         self.obs_dim, self.action_dim = obs_dim, action_dim
@@ -75,17 +109,16 @@ class HeldOffsetAgent:
         self.dims = np.flatnonzero(mask)
         if len(self.dims) == 0:
             raise ValueError("the offset mask has no dims to learn")
-        self.context = context if context is not None else slice(0, obs_dim)
         self.rng = np.random.default_rng(seed)
         self._set_seed(seed)
         self.contexts: list[np.ndarray] = []  # raw first-frame context vectors
         self.offsets: list[np.ndarray] = []  # chosen offsets (masked dims)
         self.returns: list[float] = []
         self.critics: list[nn.Module] = []
-        self.pca: tuple[np.ndarray, np.ndarray, float] | None = None  # mean, components (k, D), scale
+        self.pca: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None  # mean, components (k, D), scales
         self.ret_stats = (0.0, 1.0)
         self.held: np.ndarray | None = None  # offset (masked dims) of the running episode
-        self._episode_ctx: np.ndarray | None = None
+        self._episode_ctx: np.ndarray | None = None  # raw context of the running episode (set_context)
 
     def _set_seed(self, seed: int) -> None:
         self.seed = seed
@@ -99,12 +132,18 @@ class HeldOffsetAgent:
         return ((np.asarray(raw, np.float64) - mean) @ comps.T / scale).astype(np.float32)
 
     def _fit_pca(self) -> None:
+        """The context projection: standardisation (image_change) or principal components (features)."""
         x = np.stack(self.contexts).astype(np.float64)
         mean = x.mean(0)
+        if self.config.context == "image_change":
+            std = x.std(0)
+            std = np.maximum(std, 1e-3 * max(float(std.max()), 1e-12))
+            self.pca = (mean, np.eye(x.shape[1]), std)
+            return
         _, s, vt = np.linalg.svd(x - mean, full_matrices=False)
         k = min(self.config.context_dims, len(x) - 1, vt.shape[0])
         scale = max(float(s[0]) / np.sqrt(len(x)), 1e-8)  # one scale for all components: not whitened
-        self.pca = (mean, vt[:k], scale)
+        self.pca = (mean, vt[:k], np.full(k, scale))
 
     # ----------------------------------------------------------------------------------------------- critics
     def _fit(self) -> None:
@@ -159,10 +198,16 @@ class HeldOffsetAgent:
     def episode_start(self) -> None:
         self.held, self._episode_ctx = None, None
 
+    def set_context(self, context: np.ndarray) -> None:
+        """The running episode's context (raw: image-change moments or image features of its first frame)."""
+        self._episode_ctx = np.asarray(context, np.float64).reshape(-1).copy()
+
     def act(self, obs: np.ndarray, step: int, eval_mode: bool = False, scale: np.ndarray | None = None) -> np.ndarray:
-        """The episode's held offset (chosen at its first step from ``obs``), times the mask multiplier ``scale``."""
+        """The episode's held offset (chosen at its first step from the context), times the mask multiplier
+        ``scale``. ``obs`` is not used: the offset depends on the episode's first frame only."""
         if self.held is None:
-            self._episode_ctx = np.asarray(obs, np.float64)[self.context].copy()
+            if self._episode_ctx is None:
+                raise ValueError("set_context must be called at the start of each episode, before act")
             self.held = self._choose(self._episode_ctx, eval_mode)
         out = np.zeros(self.action_dim)
         out[self.dims] = self.held
@@ -187,7 +232,7 @@ class HeldOffsetAgent:
         return copy.deepcopy({
             "contexts": [c.tolist() for c in self.contexts], "offsets": [o.tolist() for o in self.offsets],
             "returns": list(self.returns), "critics": [n.state_dict() for n in self.critics],
-            "pca": None if self.pca is None else [self.pca[0].tolist(), self.pca[1].tolist(), self.pca[2]],
+            "pca": None if self.pca is None else [v.tolist() for v in self.pca],
             "ret_stats": list(self.ret_stats), "rng": self.rng.bit_generator.state,
             "held": None if self.held is None else self.held.tolist(),
             "episode_ctx": None if self._episode_ctx is None else self._episode_ctx.tolist(),
@@ -199,7 +244,7 @@ class HeldOffsetAgent:
         self.contexts = [np.asarray(c, np.float64) for c in s["contexts"]]
         self.offsets = [np.asarray(o, np.float32) for o in s["offsets"]]
         self.returns = [float(r) for r in s["returns"]]
-        self.pca = None if s["pca"] is None else (np.asarray(s["pca"][0]), np.asarray(s["pca"][1]), float(s["pca"][2]))
+        self.pca = None if s["pca"] is None else tuple(np.asarray(v, np.float64) for v in s["pca"])
         self.ret_stats = tuple(s["ret_stats"])
         self.critics = []
         for sd in s["critics"]:

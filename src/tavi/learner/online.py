@@ -34,7 +34,7 @@ from ..reward import OTRewarder, RewardConfig
 from ..tasks import DEFAULT_TASK, TASK_NAMES, make_task
 from .drqv2 import DrQv2Agent, DrQv2Config
 from .features import POLICY_INPUTS, FeatureExtractor
-from .held_offset import HeldOffsetAgent, HeldOffsetConfig
+from .held_offset import HeldOffsetAgent, HeldOffsetConfig, image_change_moments
 from .replay import ReplayBuffer
 from .residual import compose_action, demo_reach_window, executed_offset
 
@@ -91,9 +91,10 @@ class TrainConfig:
         self.policy_inputs = tuple(self.policy_inputs)
         if self.learner not in LEARNERS:
             raise ValueError(f"learner must be one of {LEARNERS}, got {self.learner!r}")
-        if self.learner == "held_offset" and not {"image", "start"} & set(self.policy_inputs):
-            raise ValueError("the held_offset learner picks its offset from the first frame's image features: "
-                             "policy inputs must include image or start")
+        if self.learner == "held_offset" and self.held_offset.context == "features" \
+                and not {"image", "start"} & set(self.policy_inputs):
+            raise ValueError("the held_offset learner with context 'features' picks its offset from the first "
+                             "frame's image features: policy inputs must include image or start")
         if self.arm_offset_window not in ARM_OFFSET_WINDOWS:
             raise ValueError(f"arm_offset_window must be one of {ARM_OFFSET_WINDOWS}, got {self.arm_offset_window!r}")
         if (self.agent.mc_target or self.agent.self_imitation > 0) and not self.finite_horizon:
@@ -184,9 +185,9 @@ class TaviTrainer:
                                    RewardConfig(c.episode_frames, c.expert_frames, c.reward_reg))
         obs_dim = self.features.vector(demo_blocks).shape[1]
         if c.learner == "held_offset":
-            block = "start" if "start" in c.policy_inputs else "image"
-            self.agent = HeldOffsetAgent(obs_dim, 23, c.held_offset, mask=self.mask,
-                                         context=self.features.block_slice(block), seed=c.seed)
+            self.agent = HeldOffsetAgent(obs_dim, 23, c.held_offset, mask=self.mask, seed=c.seed)
+            self._context_block = self.features.block_slice("start" if "start" in c.policy_inputs else "image")
+            self.demo_first_image = obs[0]["image"]
         else:
             self.agent = DrQv2Agent(obs_dim, 23, c.agent, mask=self.mask, seed=c.seed)
         self.buffer = ReplayBuffer(obs_dim, 23, min(c.agent.buffer_size, c.steps + 1000), c.agent.nstep,
@@ -231,7 +232,17 @@ class TaviTrainer:
             self._start_feats = img
         blk = self.features.blocks(None, obs["tactile"][None], obs["hand_joints"][None], obs["arm_pose"][None],
                                    self.base_action(t)[None], img, self._start_feats)
-        return self.features.vector(blk)[0], (img[0] if img is not None else None)
+        vec = self.features.vector(blk)[0]
+        if t == 0 and isinstance(self.agent, HeldOffsetAgent):
+            self.agent.set_context(self.episode_context(obs, vec))
+        return vec, (img[0] if img is not None else None)
+
+    def episode_context(self, obs: dict, vec: np.ndarray) -> np.ndarray:
+        """The held-offset learner's context of an episode from its first observation and policy input."""
+        ho = self.config.held_offset
+        if ho.context == "image_change":
+            return image_change_moments(obs["image"], self.demo_first_image, ho.change_threshold)[:ho.change_moments]
+        return vec[self._context_block]
 
     # -------------------------------------------------------------------------------------------- episodes
     def run_episode(self, train: bool = True, video: bool = False) -> dict:
