@@ -18,15 +18,17 @@ def _bandit_episode(agent, feats, latent, eval_mode=False):
     return a, -float(((a[[1, 3]] - latent) ** 2).sum())
 
 
-def test_learns_a_contextual_offset_from_feature_vectors():
+@pytest.mark.parametrize("critic", ["ensemble", "gp"])
+def test_learns_a_contextual_offset_from_feature_vectors(critic):
     """A synthetic bandit: 12-d 'image features' are a fixed linear image of a 2-d latent (the object's offset)
     plus noise; the return is minus the squared error of the offset. After 40 episodes (30 random) the evaluation offset
     follows the latent on unseen contexts, which the base policy (offset 0) does not."""
     rng = np.random.default_rng(0)
     embed = rng.normal(size=(2, 12))
     mask = np.array([0, 1, 0, 1, 0], float)
-    agent = HeldOffsetAgent(12, 5, HeldOffsetConfig(context="features", ensemble=2, fit_steps=100, hidden_dim=32, candidates=1024,
-                                                    seed_episodes=30, context_dims=4), mask=mask, seed=0)
+    agent = HeldOffsetAgent(12, 5, HeldOffsetConfig(context="features", critic=critic, ensemble=2, fit_steps=100,
+                                                    hidden_dim=32, candidates=1024, seed_episodes=30, context_dims=4),
+                            mask=mask, seed=0)
     for _ in range(40):
         z = rng.uniform(-0.8, 0.8, 2)
         a, ret = _bandit_episode(agent, z @ embed + 0.01 * rng.normal(size=12), z)
@@ -78,15 +80,17 @@ def test_image_change_moments_locate_what_moved():
         image_change_moments(img[:, :30], ref)
 
 
-def test_state_round_trip_gives_the_same_choices():
+@pytest.mark.parametrize("critic", ["ensemble", "gp"])
+def test_state_round_trip_gives_the_same_choices(critic):
     rng = np.random.default_rng(2)
-    agent = HeldOffsetAgent(6, 2, FAST, seed=3)
+    cfg = HeldOffsetConfig(**{**FAST.to_dict(), "critic": critic})
+    agent = HeldOffsetAgent(6, 2, cfg, seed=3)
     for _ in range(10):
         agent.episode_start()
         agent.set_context(rng.normal(size=6))
         agent.act(None, 0)
         agent.end_episode(float(rng.normal()))
-    copy = HeldOffsetAgent(6, 2, FAST, seed=99)
+    copy = HeldOffsetAgent(6, 2, cfg, seed=99)
     copy.load_state_dict(agent.state_dict())
     x = rng.normal(size=6)
     np.testing.assert_allclose(copy.values(x, copy.candidates[:50]), agent.values(x, agent.candidates[:50]),

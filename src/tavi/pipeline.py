@@ -107,7 +107,7 @@ def run_main(task: str = DEFAULT_TASK, out: str | os.PathLike = "runs/default", 
 
     wall = time.perf_counter() - t0
     results = {
-        "task": task, "method": "tavi", "seed": seed, "quick": quick,
+        "task": task, "method": "tavi", "learner": cfg.learner, "seed": seed, "quick": quick,
         "success_rate": tavi_res.success_rate, "base_success_rate": base_res.success_rate,
         "successes": tavi_res.successes, "base_successes": base_res.successes, "episodes": tavi_res.episodes,
         "env_steps": trainer.global_step, "train_episodes": trainer.episode,

@@ -68,6 +68,12 @@ class HeldOffsetConfig:
     context_dims: int = 8  # features: principal components of the first frame's image features
     ensemble: int = 5  # critics in the bootstrapped ensemble
     hidden_dim: int = 64
+    # "ensemble": bootstrapped MLPs, Thompson sampling; "gp": a Gaussian process (RBF kernel, one length scale per
+    # input, fitted by marginal likelihood), upper confidence bound mean + ucb_beta * std
+    critic: str = "ensemble"
+    ucb_beta: float = 1.5
+    # "relu", or "tanh": saturating units, which extrapolate flatter beyond the offsets tried so far
+    activation: str = "relu"
     fit_steps: int = 300  # full-batch Adam steps per critic per refit
     lr: float = 3e-3
     weight_decay: float = 1e-3
@@ -78,6 +84,10 @@ class HeldOffsetConfig:
         for f in ("change_moments", "context_dims", "ensemble", "hidden_dim", "fit_steps", "seed_episodes", "candidates"):
             if getattr(self, f) < 1:
                 raise ValueError(f"held_offset.{f} must be >= 1, got {getattr(self, f)}")
+        if self.critic not in ("ensemble", "gp"):
+            raise ValueError(f"held_offset.critic must be ensemble or gp, got {self.critic!r}")
+        if self.activation not in ("relu", "tanh"):
+            raise ValueError(f"held_offset.activation must be relu or tanh, got {self.activation!r}")
         if self.change_moments > 6:
             raise ValueError(f"held_offset.change_moments must be 1..6, got {self.change_moments}")
         if self.context not in CONTEXTS:
@@ -89,8 +99,60 @@ class HeldOffsetConfig:
         return asdict(self)
 
 
-def _mlp(n_in: int, hidden: int) -> nn.Module:
-    return nn.Sequential(nn.Linear(n_in, hidden), nn.ReLU(), nn.Linear(hidden, hidden), nn.ReLU(), nn.Linear(hidden, 1))
+def _mlp(n_in: int, hidden: int, activation: str = "relu") -> nn.Module:
+    act = nn.Tanh if activation == "tanh" else nn.ReLU
+    return nn.Sequential(nn.Linear(n_in, hidden), act(), nn.Linear(hidden, hidden), act(), nn.Linear(hidden, 1))
+
+
+class _GP:
+    """Exact GP regression with an ARD RBF kernel; hyperparameters by maximising the marginal likelihood."""
+
+    def __init__(self, x: np.ndarray, y: np.ndarray, steps: int = 150, lr: float = 0.05):
+        self.x = torch.as_tensor(x, dtype=torch.float64)
+        y = torch.as_tensor(y, dtype=torch.float64)
+        d = self.x.shape[1]
+        log_ls = torch.zeros(d, dtype=torch.float64, requires_grad=True)  # length scales start at 1 (unit inputs)
+        log_sf = torch.zeros((), dtype=torch.float64, requires_grad=True)
+        log_sn = torch.tensor(np.log(0.3), dtype=torch.float64, requires_grad=True)
+        opt = torch.optim.Adam([log_ls, log_sf, log_sn], lr=lr)
+        n = len(y)
+        for _ in range(steps):
+            K = self._k(self.x, self.x, log_ls, log_sf) + (torch.exp(2 * log_sn) + 1e-6) * torch.eye(n, dtype=torch.float64)
+            L = torch.linalg.cholesky(K)
+            alpha = torch.cholesky_solve(y[:, None], L)
+            nll = 0.5 * (y[:, None] * alpha).sum() + torch.log(torch.diagonal(L)).sum()
+            opt.zero_grad()
+            nll.backward()
+            opt.step()
+            with torch.no_grad():
+                log_ls.clamp_(np.log(0.05), np.log(20.0))
+                log_sn.clamp_(np.log(1e-3), np.log(2.0))
+        with torch.no_grad():
+            self.log_ls, self.log_sf = log_ls.detach(), log_sf.detach()
+            K = self._k(self.x, self.x, self.log_ls, self.log_sf) \
+                + (torch.exp(2 * log_sn.detach()) + 1e-6) * torch.eye(n, dtype=torch.float64)
+            self.L = torch.linalg.cholesky(K)
+            self.alpha = torch.cholesky_solve(y[:, None], self.L)
+            self.log_sn = log_sn.detach()
+
+    @staticmethod
+    def _k(a, b, log_ls, log_sf):
+        ls = torch.exp(log_ls)
+        d2 = (((a[:, None, :] - b[None, :, :]) / ls) ** 2).sum(-1)
+        return torch.exp(2 * log_sf) * torch.exp(-0.5 * d2)
+
+    @torch.no_grad()
+    def predict(self, xs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        xs = torch.as_tensor(xs, dtype=torch.float64)
+        ks = self._k(xs, self.x, self.log_ls, self.log_sf)
+        mean = (ks @ self.alpha)[:, 0]
+        v = torch.cholesky_solve(ks.T, self.L)
+        var = torch.exp(2 * self.log_sf) - (ks * v.T).sum(-1)
+        return mean.numpy(), torch.sqrt(var.clamp(min=1e-12)).numpy()
+
+    def state_dict(self) -> dict:
+        return {"x": self.x.numpy().tolist(), "log_ls": self.log_ls.numpy().tolist(), "log_sf": float(self.log_sf),
+                "log_sn": float(self.log_sn), "alpha": self.alpha.numpy().tolist()}
 
 
 class HeldOffsetAgent:
@@ -156,11 +218,14 @@ class HeldOffsetAgent:
         self.ret_stats = (float(ret.mean()), float(max(ret.std(), 1e-6)))
         y = torch.as_tensor((ret - self.ret_stats[0]) / self.ret_stats[1], dtype=torch.float32,
                             device=self.device)[:, None]
+        if c.critic == "gp":
+            self.critics = [_GP(x.cpu().numpy(), y[:, 0].cpu().numpy())]
+            return
         gen = torch.Generator().manual_seed(self.seed * 100_003 + len(self.returns))
         self.critics = []
         for _ in range(c.ensemble):
             idx = torch.as_tensor(self.rng.integers(0, len(x), len(x)), device=self.device)  # bootstrap sample
-            net = _mlp(x.shape[1], c.hidden_dim)
+            net = _mlp(x.shape[1], c.hidden_dim, c.activation)
             for p in net.parameters():  # seeded init, independent of torch's global RNG
                 if p.dim() > 1:
                     nn.init.kaiming_uniform_(p, a=np.sqrt(5), generator=gen)
@@ -181,8 +246,13 @@ class HeldOffsetAgent:
         if not self.critics:
             raise ValueError("the critics are not fitted yet")
         z = np.repeat(self._project(context)[None], len(offsets), 0)
-        x = torch.as_tensor(np.concatenate([z, np.asarray(offsets, np.float32)], 1), device=self.device)
-        q = torch.stack([net(x)[:, 0] for net in self.critics]).cpu().numpy()
+        x = np.concatenate([z, np.asarray(offsets, np.float32)], 1)
+        if self.config.critic == "gp":  # (2, N): mean - std and mean + std, so that .mean(0) is the mean
+            mean, std = self.critics[0].predict(x)
+            q = np.stack([mean - std, mean + std])
+        else:
+            xt = torch.as_tensor(x, device=self.device)
+            q = torch.stack([net(xt)[:, 0] for net in self.critics]).cpu().numpy()
         return q * self.ret_stats[1] + self.ret_stats[0]
 
     def _choose(self, context: np.ndarray, eval_mode: bool) -> np.ndarray:
@@ -191,7 +261,11 @@ class HeldOffsetAgent:
                 return np.zeros(len(self.dims))
             return self.rng.uniform(-1, 1, len(self.dims))
         q = self.values(context, self.candidates)
-        v = q.mean(0) if eval_mode else q[self.rng.integers(len(q))]
+        if self.config.critic == "gp":  # upper confidence bound in training, the posterior mean in evaluation
+            mean, std = q.mean(0), (q[1] - q[0]) / 2
+            v = mean if eval_mode else mean + self.config.ucb_beta * std
+        else:
+            v = q.mean(0) if eval_mode else q[self.rng.integers(len(q))]
         return self.candidates[int(np.argmax(v))].astype(np.float64)
 
     # ------------------------------------------------------------------------------------------------ acting
@@ -231,7 +305,7 @@ class HeldOffsetAgent:
     def state_dict(self) -> dict:
         return copy.deepcopy({
             "contexts": [c.tolist() for c in self.contexts], "offsets": [o.tolist() for o in self.offsets],
-            "returns": list(self.returns), "critics": [n.state_dict() for n in self.critics],
+            "returns": list(self.returns), "critics": [] if self.config.critic == "gp" else [n.state_dict() for n in self.critics],
             "pca": None if self.pca is None else [v.tolist() for v in self.pca],
             "ret_stats": list(self.ret_stats), "rng": self.rng.bit_generator.state,
             "held": None if self.held is None else self.held.tolist(),
@@ -249,9 +323,11 @@ class HeldOffsetAgent:
         self.critics = []
         for sd in s["critics"]:
             n_in = sd["0.weight"].shape[1]
-            net = _mlp(n_in, self.config.hidden_dim).to(self.device)
+            net = _mlp(n_in, self.config.hidden_dim, self.config.activation).to(self.device)
             net.load_state_dict(sd)
             self.critics.append(net.eval())
+        if self.config.critic == "gp" and len(self.returns) >= self.config.seed_episodes:
+            self._fit()  # deterministic: the GP is refitted from the stored episodes
         self.rng.bit_generator.state = s["rng"]
         self.held = None if s["held"] is None else np.asarray(s["held"], np.float64)
         self._episode_ctx = None if s["episode_ctx"] is None else np.asarray(s["episode_ctx"], np.float64)

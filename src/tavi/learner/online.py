@@ -8,7 +8,8 @@ One episode:
 3. at the end the episode's frames are encoded (the policy's image features are reused), the OT reward is computed
    against the expert demonstration (:mod:`tavi.reward`) and written to the transitions, and the episode enters the
    replay buffer;
-4. the learner updates on the buffer every step once ``seed_steps`` env steps have been taken.
+4. the learner updates on the buffer every step once ``seed_steps`` env steps have been taken (DrQ-v2), or refits
+   on the episodes so far after each episode (``learner="held_offset"``, :mod:`tavi.learner.held_offset`).
 
 After each episode a checkpoint with everything needed to continue (networks, optimisers, replay buffer, every
 RNG state, the reward scale, the history) is written atomically; ``resume=True`` continues from it exactly.
