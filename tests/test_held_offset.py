@@ -112,12 +112,12 @@ def image_encoder(tmp_path_factory):
 def test_training_run_with_the_held_offset_learner(image_encoder, tmp_path):
     cfg = TrainConfig(task="sponge_flipping", image_encoder=image_encoder, video_every=0, learner="held_offset",
                       arm_offset_window="reach", finite_horizon=True,
-                      held_offset=HeldOffsetConfig(seed_episodes=2, ensemble=2, fit_steps=20, candidates=64))
+                      held_offset=HeldOffsetConfig(seed_episodes=2, candidates=64))
     tr = train_tavi(cfg, tmp_path / "run", progress=False, max_episodes=2)
     assert np.flatnonzero(tr.mask).tolist() == [16, 17]  # the arm dims of the task's mask
-    assert len(tr.agent.returns) == 2 and len(tr.agent.critics) == 2
-    assert tr.agent.contexts[0].shape == (6,)  # image-change moments of the first frame
-    assert tr.agent.contexts[0][2] > 0  # the sponge is not where the demonstration had it
+    assert len(tr.agent.returns) == 2 and len(tr.agent.critics) == 1  # the GP
+    assert tr.agent.contexts[0].shape == (2,)  # the centroid of the first frame's change
+    assert np.all((tr.agent.contexts[0] > 0) & (tr.agent.contexts[0] < 1))  # the sponge moved: there is a change
     # executed offsets: constant on the arm during the reach, none on the fingers
     act = tr.buffer.action[: tr.task.config.episode_length]
     assert np.all(act[:, :16] == 0) and np.allclose(act[:10, 16:18], act[0, 16:18])

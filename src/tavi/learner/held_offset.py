@@ -6,17 +6,19 @@ for the whole reach), that is a contextual bandit: context = the first frame, ac
 episode's OT return. This learner solves that bandit directly:
 
 * **context** (``context``), from the first frame only, never from object state:
-  ``"image_change"`` (default): where the first frame differs from the demonstration's first frame — the centroid,
-  mass and second moments of the pixels that changed (the robot starts at the same home pose, so what changed is
-  the object: its old and new place), standardised with the statistics of the training episodes so far;
+  ``"image_change"`` (default): where the first frame differs from the demonstration's first frame — the centroid
+  (and, with ``change_moments`` > 2, the mass and second moments) of the pixels that changed (the robot starts at
+  the same home pose, so what changed is the object: its old and new place), standardised with the statistics of
+  the training episodes so far;
   ``"features"``: the first frame's image features (the policy input's ``start`` block, else its ``image`` block
   at step 0) projected on their first ``context_dims`` principal components, refitted on the first frames of all
   training episodes so far. That projection is not whitened: the components keep their relative scale.
-* **critic**: a bootstrapped ensemble of small MLPs ``Q(context, offset) -> episode return``, refitted from scratch
-  on every episode so far after each episode (returns standardised).
-* **acting**: in training, Thompson sampling: one ensemble member drawn per episode, its best offset among a fixed
-  set of candidate offsets; the first ``seed_episodes`` offsets are uniform random. Evaluation takes the ensemble
-  mean's best. The offset is in actor units ([-1, 1] per masked dim), multiplied by the task's offset scale and by
+* **critic** ``Q(context, offset) -> episode return``, refitted on every episode so far after each episode (returns
+  standardised): a Gaussian process (``critic="gp"``, default; ARD RBF kernel, marginal-likelihood fit) or a
+  bootstrapped ensemble of small MLPs (``"ensemble"``).
+* **acting**: the first ``seed_episodes`` offsets are uniform random; then, in training, the best of a fixed set of
+  candidate offsets by the GP's upper confidence bound (or, for the ensemble, Thompson sampling: one member drawn
+  per episode). Evaluation takes the best posterior mean (the ensemble's mean). The offset is in actor units ([-1, 1] per masked dim), multiplied by the task's offset scale and by
   the per-step mask multiplier (``--arm-offset-window reach`` confines it to the reach and grasp).
 
 It plugs into :class:`tavi.learner.online.TaviTrainer` with the same interface as the DrQ-v2 agent
@@ -64,13 +66,13 @@ def image_change_moments(image: np.ndarray, reference: np.ndarray, threshold: fl
 class HeldOffsetConfig:
     context: str = "image_change"  # or "features"
     change_threshold: float = 30.0  # image_change: summed |RGB difference| (0-765) that counts as changed
-    change_moments: int = 6  # image_change: how many of the moments (centroid x, y, mass, xx, yy, xy) to use
+    change_moments: int = 2  # image_change: how many of the moments (centroid x, y, mass, xx, yy, xy) to use
     context_dims: int = 8  # features: principal components of the first frame's image features
     ensemble: int = 5  # critics in the bootstrapped ensemble
     hidden_dim: int = 64
     # "ensemble": bootstrapped MLPs, Thompson sampling; "gp": a Gaussian process (RBF kernel, one length scale per
     # input, fitted by marginal likelihood), upper confidence bound mean + ucb_beta * std
-    critic: str = "ensemble"
+    critic: str = "gp"
     ucb_beta: float = 1.5
     # "relu", or "tanh": saturating units, which extrapolate flatter beyond the offsets tried so far
     activation: str = "relu"
