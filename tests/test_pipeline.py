@@ -11,7 +11,10 @@ def test_bad_learner_settings_fail_before_anything_is_made(tmp_path):
                          ({"agent": {"no_such": 1}}, "unknown agent or held_offset setting"),
                          ({"policy_inputs": ("image", "smell")}, "policy inputs"),
                          ({"agent": {"mc_target": True}}, "finite_horizon"),
-                         ({"arm_offset_window": "sometimes"}, "arm_offset_window")):
+                         ({"arm_offset_window": "sometimes"}, "arm_offset_window"),
+                         ({"learner": "ppo"}, "learner must be"),
+                         ({"learner": "held_offset", "policy_inputs": ("proprio",),
+                           "held_offset": {"context": "features"}}, "image or start")):
         with pytest.raises(ValueError, match=msg):
             run_main(task="sponge_flipping", out=out, quick=True, progress=False, learner=learner)
     assert not out.exists()

@@ -48,7 +48,7 @@ def run_main(task: str = DEFAULT_TASK, out: str | os.PathLike = "runs/default", 
     from .learner.drqv2 import DrQv2Config
     from .learner.features import OPTIONAL_INPUTS, POLICY_INPUTS
     from .learner.held_offset import HeldOffsetConfig
-    from .learner.online import TrainConfig, train_tavi
+    from .learner.online import TrainConfig, check_learner_inputs, train_tavi
     from .learner.policy import ResidualPolicy
 
     t0 = time.perf_counter()
@@ -70,9 +70,11 @@ def run_main(task: str = DEFAULT_TASK, out: str | os.PathLike = "runs/default", 
     if not inputs or set(inputs) - set(POLICY_INPUTS + OPTIONAL_INPUTS):
         raise ValueError(f"policy inputs must be a non-empty subset of {POLICY_INPUTS + OPTIONAL_INPUTS}, "
                          f"got {inputs}")
-    # the remaining settings are checked by a config without the encoder, which is made further down
+    check_learner_inputs(learner.get("learner", "drqv2"), learner.get("held_offset", HeldOffsetConfig()), inputs)
+    # the remaining settings are checked by a config without the encoder (made further down) and so without image
+    # inputs
     TrainConfig(task=task, steps=n_steps, seed=seed, agent=agent_cfg,
-                **{**learner, "policy_inputs": ("proprio",), "reward_features": "tactile"})
+                **{**learner, "policy_inputs": ("proprio",), "reward_features": "tactile", "learner": "drqv2"})
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     env = TaviEnv(task, render_mode="rgb_array")

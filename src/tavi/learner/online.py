@@ -49,6 +49,15 @@ LEARNERS = ("drqv2", "held_offset")
 CHECKPOINT = "checkpoint.pt"
 
 
+def check_learner_inputs(learner: str, held_offset: HeldOffsetConfig, policy_inputs) -> None:
+    """The learner's needs from the policy inputs (a clear error otherwise)."""
+    if learner not in LEARNERS:
+        raise ValueError(f"learner must be one of {LEARNERS}, got {learner!r}")
+    if learner == "held_offset" and held_offset.context == "features" and not {"image", "start"} & set(policy_inputs):
+        raise ValueError("the held_offset learner with context 'features' picks its offset from the first frame's "
+                         "image features: policy inputs must include image or start")
+
+
 @dataclass
 class TrainConfig:
     """Settings of one online training run (saved as ``config.json`` in the run directory)."""
@@ -90,12 +99,7 @@ class TrainConfig:
         if self.steps < 1:
             raise ValueError(f"steps must be positive, got {self.steps}")
         self.policy_inputs = tuple(self.policy_inputs)
-        if self.learner not in LEARNERS:
-            raise ValueError(f"learner must be one of {LEARNERS}, got {self.learner!r}")
-        if self.learner == "held_offset" and self.held_offset.context == "features" \
-                and not {"image", "start"} & set(self.policy_inputs):
-            raise ValueError("the held_offset learner with context 'features' picks its offset from the first "
-                             "frame's image features: policy inputs must include image or start")
+        check_learner_inputs(self.learner, self.held_offset, self.policy_inputs)
         if self.arm_offset_window not in ARM_OFFSET_WINDOWS:
             raise ValueError(f"arm_offset_window must be one of {ARM_OFFSET_WINDOWS}, got {self.arm_offset_window!r}")
         if (self.agent.mc_target or self.agent.self_imitation > 0) and not self.finite_horizon:
