@@ -107,7 +107,8 @@ def _mlp(n_in: int, hidden: int, activation: str = "relu") -> nn.Module:
 
 
 class _GP:
-    """Exact GP regression with an ARD RBF kernel; hyperparameters by maximising the marginal likelihood."""
+    """Exact GP regression with an ARD RBF kernel; hyperparameters by maximising the marginal likelihood. Not saved:
+    the agent refits it from its stored episodes (the fit is deterministic)."""
 
     def __init__(self, x: np.ndarray, y: np.ndarray, steps: int = 150, lr: float = 0.05):
         self.x = torch.as_tensor(x, dtype=torch.float64)
@@ -151,10 +152,6 @@ class _GP:
         v = torch.cholesky_solve(ks.T, self.L)
         var = torch.exp(2 * self.log_sf) - (ks * v.T).sum(-1)
         return mean.numpy(), torch.sqrt(var.clamp(min=1e-12)).numpy()
-
-    def state_dict(self) -> dict:
-        return {"x": self.x.numpy().tolist(), "log_ls": self.log_ls.numpy().tolist(), "log_sf": float(self.log_sf),
-                "log_sn": float(self.log_sn), "alpha": self.alpha.numpy().tolist()}
 
 
 class HeldOffsetAgent:
