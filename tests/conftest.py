@@ -38,3 +38,16 @@ def _run_in_tmp_path(tmp_path, monkeypatch):
     """MuJoCo writes MUJOCO_LOG.TXT into the working directory on warnings: keep that inside a temp dir."""
     monkeypatch.chdir(tmp_path)
     yield
+
+
+@pytest.fixture(scope="module")
+def image_encoder(tmp_path_factory):
+    """A small untrained image encoder file (84 px, 16-d features) for training-run tests."""
+    import torch
+
+    from tavi.encoders.encoder import Encoder, save_encoder
+
+    torch.manual_seed(0)
+    path = tmp_path_factory.mktemp("enc") / "image.pt"
+    save_encoder(Encoder({"modality": "image", "backbone": "small_cnn", "image_size": 84, "out_dim": 16}), path)
+    return str(path)

@@ -1,8 +1,6 @@
 import numpy as np
 import pytest
-import torch
 
-from tavi.encoders.encoder import Encoder, save_encoder
 from tavi.learner.held_offset import HeldOffsetAgent, HeldOffsetConfig, image_change_moments
 from tavi.learner.online import TrainConfig, train_tavi
 from tavi.learner.policy import ResidualPolicy
@@ -99,14 +97,6 @@ def test_state_round_trip_gives_the_same_choices(critic):
         ag.episode_start()
         ag.set_context(x)
     np.testing.assert_allclose(copy.act(None, 0), agent.act(None, 0))  # the RNG state travelled too
-
-
-@pytest.fixture(scope="module")
-def image_encoder(tmp_path_factory):
-    torch.manual_seed(0)
-    path = tmp_path_factory.mktemp("enc") / "image.pt"
-    save_encoder(Encoder({"modality": "image", "backbone": "small_cnn", "image_size": 84, "out_dim": 16}), path)
-    return str(path)
 
 
 def test_training_run_with_the_held_offset_learner(image_encoder, tmp_path):

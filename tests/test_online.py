@@ -4,20 +4,11 @@ import numpy as np
 import pytest
 import torch
 
-from tavi.encoders.encoder import Encoder, save_encoder
 from tavi.learner.drqv2 import DrQv2Config
 from tavi.learner.online import TrainConfig, train_tavi
 from tavi.learner.policy import ResidualPolicy
 
 SMALL = DrQv2Config(seed_steps=60, ou_steps=60, batch_size=32, hidden_dim=32, feature_dim=16)
-
-
-@pytest.fixture(scope="module")
-def image_encoder(tmp_path_factory):
-    torch.manual_seed(0)
-    path = tmp_path_factory.mktemp("enc") / "image.pt"
-    save_encoder(Encoder({"modality": "image", "backbone": "small_cnn", "image_size": 84, "out_dim": 16}), path)
-    return str(path)
 
 
 def _cfg(enc, **kw):

@@ -37,8 +37,9 @@ def run_main(task: str = DEFAULT_TASK, out: str | os.PathLike = "runs/default", 
         quick: tiny sizes (encoder and RL steps), to check that everything runs in well under a minute.
         steps: env steps of online training (default 10 000, the paper's ~30-minute budget; 300 with ``quick``).
         learner: other :class:`~tavi.learner.online.TrainConfig` settings (``policy_inputs``,
-            ``arm_offset_window``, ``finite_horizon``...), with the learner's own under ``agent`` as a dict of
-            :class:`~tavi.learner.drqv2.DrQv2Config` fields; default: the paper's.
+            ``arm_offset_window``, ``finite_horizon``, ``learner``...), with DrQ-v2's under ``agent`` and the
+            held-offset learner's under ``held_offset`` (dicts of :class:`~tavi.learner.drqv2.DrQv2Config` /
+            :class:`~tavi.learner.held_offset.HeldOffsetConfig` fields, or config objects); default: the paper's.
 
     Writes into ``out``: ``demo.h5``/``demo.mp4``, ``encoders/``, ``train/`` (the training run), ``eval/`` videos,
     ``results.json`` and ``report.html``.

@@ -18,11 +18,13 @@ episode's OT return. This learner solves that bandit directly:
   bootstrapped ensemble of small MLPs (``"ensemble"``).
 * **acting**: the first ``seed_episodes`` offsets are uniform random; then, in training, the best of a fixed set of
   candidate offsets by the GP's upper confidence bound (or, for the ensemble, Thompson sampling: one member drawn
-  per episode). Evaluation takes the best posterior mean (the ensemble's mean). The offset is in actor units ([-1, 1] per masked dim), multiplied by the task's offset scale and by
-  the per-step mask multiplier (``--arm-offset-window reach`` confines it to the reach and grasp).
+  per episode). Evaluation takes the best posterior mean (the ensemble's mean). The offset is in actor units
+  ([-1, 1] per masked dim), multiplied by the task's offset scale and by the per-step mask multiplier
+  (``--arm-offset-window reach`` confines it to the reach and grasp).
 
 It plugs into :class:`tavi.learner.online.TaviTrainer` with the same interface as the DrQ-v2 agent
-(``episode_start``, ``act``, ``end_episode``, ``state_dict``), and has no per-step updates.
+(``episode_start``, ``act``, ``end_episode``, ``state_dict``) plus ``set_context``, which the trainer calls with
+the episode's first frame; it has no per-step updates.
 """
 
 from __future__ import annotations
@@ -161,7 +163,7 @@ class HeldOffsetAgent:
 
     def __init__(self, obs_dim: int, action_dim: int, config: HeldOffsetConfig = HeldOffsetConfig(),
                  mask: np.ndarray | None = None, device: str | None = None, seed: int = 0):
-        self.config = c = config
+        self.config = config
         self.device = pick_device(device)
         self.obs_dim, self.action_dim = obs_dim, action_dim
         mask = np.ones(action_dim) if mask is None else np.asarray(mask, dtype=np.float64)
@@ -304,7 +306,8 @@ class HeldOffsetAgent:
     def state_dict(self) -> dict:
         return copy.deepcopy({
             "contexts": [c.tolist() for c in self.contexts], "offsets": [o.tolist() for o in self.offsets],
-            "returns": list(self.returns), "critics": [] if self.config.critic == "gp" else [n.state_dict() for n in self.critics],
+            "returns": list(self.returns),
+            "critics": [] if self.config.critic == "gp" else [n.state_dict() for n in self.critics],
             "pca": None if self.pca is None else [v.tolist() for v in self.pca],
             "ret_stats": list(self.ret_stats), "rng": self.rng.bit_generator.state,
             "held": None if self.held is None else self.held.tolist(),
