@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from tavi.learner.held_offset import HeldOffsetAgent, HeldOffsetConfig, image_change_moments
+from tavi.learner.held_offset import _GP, HeldOffsetAgent, HeldOffsetConfig, image_change_moments
 from tavi.learner.online import TrainConfig, train_tavi
 from tavi.learner.policy import ResidualPolicy
 
@@ -16,7 +16,7 @@ def _bandit_episode(agent, feats, latent, eval_mode=False):
     return a, -float(((a[[1, 3]] - latent) ** 2).sum())
 
 
-@pytest.mark.parametrize("critic", ["ensemble", "gp"])
+@pytest.mark.parametrize("critic", ["ensemble", "gp", "gp-shift"])
 def test_learns_a_contextual_offset_from_feature_vectors(critic):
     """A synthetic bandit: 12-d 'image features' are a fixed linear image of a 2-d latent (the object's offset)
     plus noise; the return is minus the squared error of the offset. After 40 episodes (30 random) the evaluation offset
@@ -24,8 +24,10 @@ def test_learns_a_contextual_offset_from_feature_vectors(critic):
     rng = np.random.default_rng(0)
     embed = rng.normal(size=(2, 12))
     mask = np.array([0, 1, 0, 1, 0], float)
+    critic, _, kernel = critic.partition("-")
     agent = HeldOffsetAgent(12, 5, HeldOffsetConfig(context="features", critic=critic, ensemble=2, fit_steps=100,
-                                                    hidden_dim=32, candidates=1024, seed_episodes=30, context_dims=4),
+                                                    hidden_dim=32, candidates=1024, seed_episodes=30, context_dims=4,
+                                                    kernel=kernel or "ard"),
                             mask=mask, seed=0)
     for _ in range(40):
         z = rng.uniform(-0.8, 0.8, 2)
@@ -59,6 +61,33 @@ def test_offset_is_held_through_the_episode_and_scaled_per_step():
         HeldOffsetConfig(ensemble=0)
     with pytest.raises(ValueError, match="context"):
         HeldOffsetConfig(context="object_pose")
+    with pytest.raises(ValueError, match="kernel"):
+        HeldOffsetConfig(kernel="matern")
+    with pytest.raises(ValueError, match="critic"):
+        HeldOffsetConfig(critic="quadratic")
+
+
+def test_shift_kernel_learns_how_the_good_offset_moves_with_the_context():
+    """Payoff = a bump around an offset that is a linear function of the context (and a cliff on one side, as the
+    sponge has): the shift kernel's learned map matches it, and its choices on unseen contexts land on the bump."""
+    rng = np.random.default_rng(1)
+    M = np.array([[0.5, 0.3], [0.4, -0.45]])
+    x = np.concatenate([rng.normal(size=(90, 2)), rng.uniform(-1, 1, (90, 2))], 1)
+    u = x[:, 2:] - x[:, :2] @ M.T
+    y = np.exp(-0.5 * (u ** 2).sum(1) / 0.3 ** 2) + 0.05 * rng.normal(size=90)
+    y = (y - y.mean()) / y.std()
+    gp = _GP(x, y, kernel="shift", n_ctx=2, inits=[None, M + 0.2 * rng.normal(size=(2, 2))], min_offset_ls=0.2)
+    np.testing.assert_allclose(gp.w.numpy(), M, atol=0.15)
+    ard = _GP(x, y, kernel="ard")
+    cand = rng.uniform(-1, 1, (2048, 2))
+    errs = {"shift": [], "ard": []}
+    for _ in range(20):
+        c = rng.normal(size=2) * 0.8
+        best = c @ M.T
+        for name, g in (("shift", gp), ("ard", ard)):
+            mean, _ = g.predict(np.concatenate([np.repeat(c[None], len(cand), 0), cand], 1))
+            errs[name].append(np.linalg.norm(cand[np.argmax(mean)] - best))
+    assert np.median(errs["shift"]) < 0.15 and np.median(errs["shift"]) < np.median(errs["ard"])
 
 
 def test_image_change_moments_locate_what_moved():
@@ -78,10 +107,11 @@ def test_image_change_moments_locate_what_moved():
         image_change_moments(img[:, :30], ref)
 
 
-@pytest.mark.parametrize("critic", ["ensemble", "gp"])
+@pytest.mark.parametrize("critic", ["ensemble", "gp", "gp-shift"])
 def test_state_round_trip_gives_the_same_choices(critic):
     rng = np.random.default_rng(2)
-    cfg = HeldOffsetConfig(**{**FAST.to_dict(), "critic": critic})
+    critic, _, kernel = critic.partition("-")
+    cfg = HeldOffsetConfig(**{**FAST.to_dict(), "critic": critic, "kernel": kernel or "ard"})
     agent = HeldOffsetAgent(6, 2, cfg, seed=3)
     for _ in range(10):
         agent.episode_start()

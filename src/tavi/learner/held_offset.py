@@ -14,8 +14,11 @@ episode's OT return. This learner solves that bandit directly:
   at step 0) projected on their first ``context_dims`` principal components, refitted on the first frames of all
   training episodes so far. That projection is not whitened: the components keep their relative scale.
 * **critic** ``Q(context, offset) -> episode return``, refitted on every episode so far after each episode (returns
-  standardised): a Gaussian process (``critic="gp"``, default; ARD RBF kernel, marginal-likelihood fit) or a
-  bootstrapped ensemble of small MLPs (``"ensemble"``).
+  standardised): a Gaussian process (``critic="gp"``, default; marginal-likelihood fit) or a bootstrapped ensemble
+  of small MLPs (``"ensemble"``). The GP's kernel (``kernel="shift"``, default) is an RBF on the context and on
+  *the offset minus a learned linear function of the context*: where the object lies moves the good offset with
+  it, and what succeeds relative to that shift is the same everywhere, so ~100 episodes suffice to learn both;
+  ``kernel="ard"`` is a plain RBF with one length scale per input.
 * **acting**: the first ``seed_episodes`` offsets are uniform random; then, in training, the best of a fixed set of
   candidate offsets by the GP's upper confidence bound (or, for the ensemble, Thompson sampling: one member drawn
   per episode). Evaluation takes the best posterior mean (the ensemble's mean). The offset is in actor units
@@ -72,10 +75,16 @@ class HeldOffsetConfig:
     context_dims: int = 8  # features: principal components of the first frame's image features
     ensemble: int = 5  # critics in the bootstrapped ensemble
     hidden_dim: int = 64
-    # "ensemble": bootstrapped MLPs, Thompson sampling; "gp": a Gaussian process (RBF kernel, one length scale per
-    # input, fitted by marginal likelihood), upper confidence bound mean + ucb_beta * std
+    # "ensemble": bootstrapped MLPs, Thompson sampling; "gp": a Gaussian process (kernel below, fitted by marginal
+    # likelihood), upper confidence bound mean + ucb_beta * std
     critic: str = "gp"
     ucb_beta: float = 1.5
+    # gp: "ard" (one length scale per input) or "shift" (the payoff is a function of the offset minus a learned
+    # linear function of the context, plus a slow dependence on the context)
+    kernel: str = "shift"
+    # gp: lower bound of the kernel's length scales of the offset dims (actor units; 0.3 = 1.2 cm on the sponge's
+    # and the peg's wrist): the successes of both tasks cover at least that much, and shorter ones fitted noise
+    min_offset_length_scale: float = 0.3
     # "relu", or "tanh": saturating units, which extrapolate flatter beyond the offsets tried so far
     activation: str = "relu"
     fit_steps: int = 300  # full-batch Adam steps per critic per refit
@@ -90,6 +99,8 @@ class HeldOffsetConfig:
                 raise ValueError(f"held_offset.{f} must be >= 1, got {getattr(self, f)}")
         if self.critic not in ("ensemble", "gp"):
             raise ValueError(f"held_offset.critic must be ensemble or gp, got {self.critic!r}")
+        if self.kernel not in ("ard", "shift"):
+            raise ValueError(f"held_offset.kernel must be ard or shift, got {self.kernel!r}")
         if self.activation not in ("relu", "tanh"):
             raise ValueError(f"held_offset.activation must be relu or tanh, got {self.activation!r}")
         if self.change_moments > 6:
@@ -109,51 +120,86 @@ def _mlp(n_in: int, hidden: int, activation: str = "relu") -> nn.Module:
 
 
 class _GP:
-    """Exact GP regression with an ARD RBF kernel; hyperparameters by maximising the marginal likelihood. Not saved:
-    the agent refits it from its stored episodes (the fit is deterministic)."""
+    """Exact GP regression with an RBF kernel on a learned linear map ``P`` of the inputs (``k = sf² exp(-|P(x -
+    x')|² / 2)``); hyperparameters by maximising the marginal likelihood, from each of ``inits`` (the best fit is
+    kept). Not saved: the agent refits it from its stored episodes (the fit is deterministic).
 
-    def __init__(self, x: np.ndarray, y: np.ndarray, steps: int = 150, lr: float = 0.05):
+    ``kernel``: ``"ard"``, one length scale per input (P diagonal); ``"shift"``, for inputs (context c: the first
+    ``n_ctx`` columns; offset a: the rest), the distance is |(c - c') / lc|² + |((a - a') - A (c - c')) / la|² with
+    the shift map A (n_a, n_ctx) learned too — a payoff that depends on the offset *relative to a linear function
+    of the context* (the same correction, moved with the object) gets long length scales along that shift and short
+    ones across it. ``inits``: starting values of A (None: zeros). The offset dims' length scales stay at or above
+    ``min_offset_ls``."""
+
+    def __init__(self, x: np.ndarray, y: np.ndarray, kernel: str = "ard", n_ctx: int = 0, steps: int = 150,
+                 lr: float = 0.05, inits: list[np.ndarray | None] | None = None, min_offset_ls: float = 0.05):
         self.x = torch.as_tensor(x, dtype=torch.float64)
         y = torch.as_tensor(y, dtype=torch.float64)
+        self.kernel, self.n_ctx = kernel, n_ctx
         d = self.x.shape[1]
-        log_ls = torch.zeros(d, dtype=torch.float64, requires_grad=True)  # length scales start at 1 (unit inputs)
-        log_sf = torch.zeros((), dtype=torch.float64, requires_grad=True)
-        log_sn = torch.tensor(np.log(0.3), dtype=torch.float64, requires_grad=True)
-        opt = torch.optim.Adam([log_ls, log_sf, log_sn], lr=lr)
+        n_a = d - n_ctx
         n = len(y)
-        for _ in range(steps):
-            K = self._k(self.x, self.x, log_ls, log_sf) + (torch.exp(2 * log_sn) + 1e-6) * torch.eye(n, dtype=torch.float64)
-            L = torch.linalg.cholesky(K)
-            alpha = torch.cholesky_solve(y[:, None], L)
-            nll = 0.5 * (y[:, None] * alpha).sum() + torch.log(torch.diagonal(L)).sum()
-            opt.zero_grad()
-            nll.backward()
-            opt.step()
-            with torch.no_grad():
-                log_ls.clamp_(np.log(0.05), np.log(20.0))
-                log_sn.clamp_(np.log(1e-3), np.log(2.0))
+        eye = torch.eye(n, dtype=torch.float64)
+        best = None
+        for a0 in (inits or [None]):
+            log_ls = torch.zeros(d, dtype=torch.float64)  # length scales start at 1 (unit inputs)
+            if kernel == "shift":
+                log_ls[:n_ctx] = np.log(3.0)  # the context alone starts nearly ignored
+            log_ls.requires_grad_(True)
+            w = torch.zeros((n_a, n_ctx), dtype=torch.float64) if a0 is None \
+                else torch.as_tensor(np.asarray(a0, np.float64).reshape(n_a, n_ctx)).clone()
+            w.requires_grad_(kernel == "shift")
+            log_sf = torch.zeros((), dtype=torch.float64, requires_grad=True)
+            log_sn = torch.tensor(np.log(0.3), dtype=torch.float64, requires_grad=True)
+            params = [log_ls, log_sf, log_sn] + ([w] if kernel == "shift" else [])
+            opt = torch.optim.Adam(params, lr=lr)
+            for i in range(steps + 1):
+                K = self._k(self.x, self.x, self._proj(log_ls, w), log_sf) + (torch.exp(2 * log_sn) + 1e-6) * eye
+                L = torch.linalg.cholesky(K)
+                alpha = torch.cholesky_solve(y[:, None], L)
+                nll = 0.5 * (y[:, None] * alpha).sum() + torch.log(torch.diagonal(L)).sum()
+                if i == steps:
+                    break
+                opt.zero_grad()
+                nll.backward()
+                opt.step()
+                with torch.no_grad():
+                    log_ls[:n_ctx].clamp_(np.log(0.05), np.log(20.0))
+                    log_ls[n_ctx:].clamp_(np.log(min_offset_ls), np.log(20.0))
+                    log_sn.clamp_(np.log(1e-3), np.log(2.0))
+            if best is None or float(nll.detach()) < best[0]:
+                best = (float(nll.detach()), self._proj(log_ls, w).detach(), log_sf.detach(), log_sn.detach(),
+                        w.detach())
+        _, self.P, self.log_sf, self.log_sn, self.w = best
         with torch.no_grad():
-            self.log_ls, self.log_sf = log_ls.detach(), log_sf.detach()
-            K = self._k(self.x, self.x, self.log_ls, self.log_sf) \
-                + (torch.exp(2 * log_sn.detach()) + 1e-6) * torch.eye(n, dtype=torch.float64)
+            K = self._k(self.x, self.x, self.P, self.log_sf) + (torch.exp(2 * self.log_sn) + 1e-6) * eye
             self.L = torch.linalg.cholesky(K)
             self.alpha = torch.cholesky_solve(y[:, None], self.L)
-            self.log_sn = log_sn.detach()
+
+    def _proj(self, log_ls, w):
+        d = len(log_ls)
+        if self.kernel == "ard":
+            return torch.diag(torch.exp(-log_ls))
+        k = self.n_ctx
+        inv = torch.exp(-log_ls)
+        top = torch.cat([torch.diag(inv[:k]), torch.zeros((k, d - k), dtype=torch.float64)], 1)
+        bottom = torch.cat([-inv[k:, None] * w, torch.diag(inv[k:])], 1)
+        return torch.cat([top, bottom], 0)
 
     @staticmethod
-    def _k(a, b, log_ls, log_sf):
-        ls = torch.exp(log_ls)
-        d2 = (((a[:, None, :] - b[None, :, :]) / ls) ** 2).sum(-1)
+    def _k(a, b, P, log_sf):
+        d2 = (((a[:, None, :] - b[None, :, :]) @ P.T) ** 2).sum(-1)
         return torch.exp(2 * log_sf) * torch.exp(-0.5 * d2)
 
     @torch.no_grad()
     def predict(self, xs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         xs = torch.as_tensor(xs, dtype=torch.float64)
-        ks = self._k(xs, self.x, self.log_ls, self.log_sf)
+        ks = self._k(xs, self.x, self.P, self.log_sf)
         mean = (ks @ self.alpha)[:, 0]
         v = torch.cholesky_solve(ks.T, self.L)
         var = torch.exp(2 * self.log_sf) - (ks * v.T).sum(-1)
         return mean.numpy(), torch.sqrt(var.clamp(min=1e-12)).numpy()
+
 
 
 class HeldOffsetAgent:
@@ -220,7 +266,12 @@ class HeldOffsetAgent:
         y = torch.as_tensor((ret - self.ret_stats[0]) / self.ret_stats[1], dtype=torch.float32,
                             device=self.device)[:, None]
         if c.critic == "gp":
-            self.critics = [_GP(x.cpu().numpy(), y[:, 0].cpu().numpy())]
+            inits = None
+            if c.kernel == "shift":  # from no shift, and from the offsets of the best episodes regressed on context
+                elite = [self._elite_map(ctx, f) for f in (0.25, 0.1)]
+                inits = [None] + elite
+            self.critics = [_GP(x.cpu().numpy(), y[:, 0].cpu().numpy(), kernel=c.kernel, n_ctx=ctx.shape[1],
+                                inits=inits, min_offset_ls=c.min_offset_length_scale)]
             return
         gen = torch.Generator().manual_seed(self.seed * 100_003 + len(self.returns))
         self.critics = []
@@ -241,6 +292,15 @@ class HeldOffsetAgent:
                 opt.step()
             self.critics.append(net.eval())
 
+    def _elite_map(self, ctx: np.ndarray, fraction: float = 0.25) -> np.ndarray:
+        """(n_dims, n_ctx) least-squares slope of the offsets of the best-returning ``fraction`` of the episodes (at
+        least 4, at most all) on their projected contexts: a first guess of how the good offset moves with the context."""
+        k = min(len(self.returns), max(4, int(len(self.returns) * fraction)))
+        top = np.argsort(-np.asarray(self.returns))[:k]
+        X = np.concatenate([ctx[top], np.ones((k, 1))], 1).astype(np.float64)
+        coef, *_ = np.linalg.lstsq(X, np.stack(self.offsets)[top].astype(np.float64), rcond=None)
+        return coef[:-1].T
+
     @torch.no_grad()
     def values(self, context: np.ndarray, offsets: np.ndarray) -> np.ndarray:
         """(ensemble, N) predicted episode returns of ``offsets`` (N, n_dims) for one raw context vector."""
@@ -248,7 +308,7 @@ class HeldOffsetAgent:
             raise ValueError("the critics are not fitted yet")
         z = np.repeat(self._project(context)[None], len(offsets), 0)
         x = np.concatenate([z, np.asarray(offsets, np.float32)], 1)
-        if self.config.critic == "gp":  # (2, N): mean - std and mean + std, so that .mean(0) is the mean
+        if self.config.critic == "gp":  # (2, N): mean - std and mean + std: .mean(0) is the mean
             mean, std = self.critics[0].predict(x)
             q = np.stack([mean - std, mean + std])
         else:

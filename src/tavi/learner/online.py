@@ -306,7 +306,8 @@ class TaviTrainer:
                 "examples": self.examples, "config": self.config.to_dict()}
 
     def load_state_dict(self, s: dict) -> None:
-        if s["config"] != self.config.to_dict():
+        # settings added since the checkpoint was written take their defaults
+        if TrainConfig.from_dict(s["config"]).to_dict() != self.config.to_dict():
             raise ValueError(f"{self.run_dir / CHECKPOINT}: the checkpoint was written with other settings; "
                              "resume with the run's own config.json")
         self.agent.load_state_dict(s["agent"])
