@@ -78,6 +78,8 @@ def test_shift_kernel_learns_how_the_good_offset_moves_with_the_context():
     y = (y - y.mean()) / y.std()
     gp = _GP(x, y, kernel="shift", n_ctx=2, inits=[None, M + 0.2 * rng.normal(size=(2, 2))], min_offset_ls=0.2)
     np.testing.assert_allclose(gp.w.numpy(), M, atol=0.15)
+    pulled = _GP(x, y, kernel="shift", n_ctx=2, inits=[None], prior_mean=np.zeros((2, 2)), prior_weight=1e4)
+    assert np.abs(pulled.w.numpy()).max() < 0.02  # a strong prior on the shift map holds it at the prior's mean
     ard = _GP(x, y, kernel="ard")
     cand = rng.uniform(-1, 1, (2048, 2))
     errs = {"shift": [], "ard": []}

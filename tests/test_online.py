@@ -5,6 +5,7 @@ import pytest
 import torch
 
 from tavi.learner.drqv2 import DrQv2Config
+from tavi.learner.held_offset import HeldOffsetConfig
 from tavi.learner.online import TrainConfig, train_tavi
 from tavi.learner.policy import ResidualPolicy
 
@@ -58,6 +59,24 @@ def test_bad_settings_are_clear(image_encoder, tmp_path):
         train_tavi(None, tmp_path / "nothing", resume=True)
     with pytest.raises(ValueError, match="not a TAVI run"):
         ResidualPolicy(tmp_path)
+    good = _cfg(image_encoder).to_dict()
+    with pytest.raises(ValueError, match="unknown held_offset settings.*kernal"):
+        TrainConfig.from_dict({**good, "held_offset": {"kernal": "shift"}})
+    with pytest.raises(ValueError, match="unknown agent settings"):
+        TrainConfig.from_dict({**good, "agent": {"lr_actor": 1e-4}})
+
+
+def test_a_run_written_before_a_setting_existed_resumes_with_its_default(image_encoder, tmp_path):
+    train_tavi(_cfg(image_encoder), tmp_path / "run", progress=False, max_episodes=1)
+    # as if the run had been written before these settings were added
+    cfg = json.loads((tmp_path / "run" / "config.json").read_text())
+    del cfg["held_offset"]["shift_prior"], cfg["agent"]["self_imitation"]
+    (tmp_path / "run" / "config.json").write_text(json.dumps(cfg))
+    ck = torch.load(tmp_path / "run" / "checkpoint.pt", weights_only=False)
+    del ck["config"]["held_offset"]["shift_prior"], ck["config"]["agent"]["self_imitation"]
+    torch.save(ck, tmp_path / "run" / "checkpoint.pt")
+    resumed = train_tavi(None, tmp_path / "run", resume=True, progress=False, max_episodes=1)
+    assert resumed.episode == 2 and resumed.config.held_offset.shift_prior == HeldOffsetConfig().shift_prior
 
 
 def test_tactile_only_policy_without_image_inputs(image_encoder, tmp_path):

@@ -17,8 +17,9 @@ episode's OT return. This learner solves that bandit directly:
   standardised): a Gaussian process (``critic="gp"``, default; marginal-likelihood fit) or a bootstrapped ensemble
   of small MLPs (``"ensemble"``). The GP's kernel (``kernel="shift"``, default) is an RBF on the context and on
   *the offset minus a learned linear function of the context*: where the object lies moves the good offset with
-  it, and what succeeds relative to that shift is the same everywhere, so ~100 episodes suffice to learn both;
-  ``kernel="ard"`` is a plain RBF with one length scale per input.
+  it, and what succeeds relative to that shift is the same everywhere, so ~100 episodes suffice to learn both.
+  The shift map is pulled towards a least-squares fit of the best quarter of the episodes' offsets on their
+  contexts (``shift_prior``). ``kernel="ard"`` is a plain RBF with one length scale per input.
 * **acting**: the first ``seed_episodes`` offsets are uniform random; then, in training, the best of a fixed set of
   candidate offsets by the GP's upper confidence bound (or, for the ensemble, Thompson sampling: one member drawn
   per episode). Evaluation takes the best posterior mean (the ensemble's mean). The offset is in actor units
@@ -85,12 +86,15 @@ class HeldOffsetConfig:
     # gp: lower bound of the kernel's length scales of the offset dims (actor units; 0.3 = 1.2 cm on the sponge's
     # and the peg's wrist): the successes of both tasks cover at least that much, and shorter ones fitted noise
     min_offset_length_scale: float = 0.3
+    # gp, shift: weight of |A - A_elite|² added to the negative log marginal likelihood, A_elite = the least-squares
+    # map from context to offset of the best-returning quarter of the episodes (0: A by marginal likelihood alone)
+    shift_prior: float = 20.0
     # "relu", or "tanh": saturating units, which extrapolate flatter beyond the offsets tried so far
     activation: str = "relu"
     fit_steps: int = 300  # full-batch Adam steps per critic per refit
     lr: float = 3e-3
     weight_decay: float = 1e-3
-    seed_episodes: int = 10  # uniform random offsets before the first fit
+    seed_episodes: int = 20  # uniform random offsets before the first fit (10 was measured worse)
     candidates: int = 4096  # candidate offsets searched for the best (a fixed set, drawn once)
 
     def __post_init__(self):
@@ -107,6 +111,8 @@ class HeldOffsetConfig:
             raise ValueError(f"held_offset.change_moments must be 1..6, got {self.change_moments}")
         if self.context not in CONTEXTS:
             raise ValueError(f"held_offset.context must be one of {CONTEXTS}, got {self.context!r}")
+        if self.shift_prior < 0 or self.min_offset_length_scale <= 0:
+            raise ValueError("held_offset.shift_prior must be >= 0 and held_offset.min_offset_length_scale > 0")
         if self.lr <= 0 or self.weight_decay < 0:
             raise ValueError("held_offset.lr must be > 0 and held_offset.weight_decay >= 0")
 
@@ -132,7 +138,8 @@ class _GP:
     ``min_offset_ls``."""
 
     def __init__(self, x: np.ndarray, y: np.ndarray, kernel: str = "ard", n_ctx: int = 0, steps: int = 150,
-                 lr: float = 0.05, inits: list[np.ndarray | None] | None = None, min_offset_ls: float = 0.05):
+                 lr: float = 0.05, inits: list[np.ndarray | None] | None = None, min_offset_ls: float = 0.05,
+                 prior_mean: np.ndarray | None = None, prior_weight: float = 0.0):
         self.x = torch.as_tensor(x, dtype=torch.float64)
         y = torch.as_tensor(y, dtype=torch.float64)
         self.kernel, self.n_ctx = kernel, n_ctx
@@ -158,6 +165,8 @@ class _GP:
                 L = torch.linalg.cholesky(K)
                 alpha = torch.cholesky_solve(y[:, None], L)
                 nll = 0.5 * (y[:, None] * alpha).sum() + torch.log(torch.diagonal(L)).sum()
+                if prior_weight > 0 and prior_mean is not None:
+                    nll = nll + prior_weight * ((w - torch.as_tensor(prior_mean, dtype=torch.float64)) ** 2).sum()
                 if i == steps:
                     break
                 opt.zero_grad()
@@ -266,12 +275,13 @@ class HeldOffsetAgent:
         y = torch.as_tensor((ret - self.ret_stats[0]) / self.ret_stats[1], dtype=torch.float32,
                             device=self.device)[:, None]
         if c.critic == "gp":
-            inits = None
+            inits, prior = None, None
             if c.kernel == "shift":  # from no shift, and from the offsets of the best episodes regressed on context
-                elite = [self._elite_map(ctx, f) for f in (0.25, 0.1)]
-                inits = [None] + elite
+                prior = self._elite_map(ctx, 0.25)
+                inits = [None, prior, self._elite_map(ctx, 0.1)]
             self.critics = [_GP(x.cpu().numpy(), y[:, 0].cpu().numpy(), kernel=c.kernel, n_ctx=ctx.shape[1],
-                                inits=inits, min_offset_ls=c.min_offset_length_scale)]
+                                inits=inits, min_offset_ls=c.min_offset_length_scale, prior_mean=prior,
+                                prior_weight=c.shift_prior)]
             return
         gen = torch.Generator().manual_seed(self.seed * 100_003 + len(self.returns))
         self.critics = []

@@ -119,8 +119,11 @@ class TrainConfig:
     @classmethod
     def from_dict(cls, d: dict) -> "TrainConfig":
         d = dict(d)
-        d["agent"] = DrQv2Config(**d.get("agent", {}))
-        d["held_offset"] = HeldOffsetConfig(**d.get("held_offset", {}))
+        for key, sub in (("agent", DrQv2Config), ("held_offset", HeldOffsetConfig)):
+            unknown = set(d.get(key, {})) - {f.name for f in fields(sub)}
+            if unknown:
+                raise ValueError(f"unknown {key} settings: {sorted(unknown)}")
+            d[key] = sub(**d.get(key, {}))
         known = {f.name for f in fields(cls)}
         unknown = set(d) - known
         if unknown:
