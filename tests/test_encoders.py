@@ -147,6 +147,22 @@ def test_training_reduces_the_loss(loss):
     assert enc.encode(demos[0].images).shape == (12, 16)
 
 
+def test_training_is_reproducible_for_a_seed():
+    """The same seed gives the same weights, whatever the torch RNG was before (the initial weights follow the seed
+    too); another seed gives others."""
+    demos = [_demo(12, seed=i) for i in range(3)]
+    cfg = TrainConfig(loss="tavi", steps=5, batch_size=8, image_size=32, out_dim=16, seed=3)
+    runs = []
+    for noise in (0, 1):
+        torch.manual_seed(100 + noise)  # a different global RNG state before each run
+        enc, _ = train_image_encoder(demos, cfg, task="toy", logdir=None, progress=False)
+        runs.append({k: v.clone() for k, v in enc.state_dict().items()})
+    assert all(torch.equal(runs[0][k], runs[1][k]) for k in runs[0])
+    other, _ = train_image_encoder(demos, TrainConfig(**{**cfg.__dict__, "seed": 4}), task="toy", logdir=None,
+                                   progress=False)
+    assert not all(torch.equal(runs[0][k], v) for k, v in other.state_dict().items())
+
+
 # ---------------------------------------------------------------------------------------------------- save/load
 def test_image_encoder_round_trip(tmp_path):
     enc = Encoder({"modality": "image", "backbone": "small_cnn", "loss": "tavi", "image_size": 32, "out_dim": 16})

@@ -270,6 +270,7 @@ def train_image_encoder(train_demos: list[DemoArrays], cfg: TrainConfig, val_dem
         raise ValueError(f"demo images are {size}×{size}, config image_size is {cfg.image_size}")
     device = default_device()
     train = stack_demos(train_demos)
+    torch.manual_seed(cfg.seed)  # the networks' initial weights, as well as the training, follow the seed
     obj = _ImageObjective(cfg, train, device)
     val_f = obj.sampler(stack_demos(val_demos)) if val_demos else None
     logger = ScalarLogger(logdir)
@@ -330,6 +331,7 @@ def train_tactile_encoder(play: PlayData, cfg: TrainConfig, repr_kind: str = "im
     val_eps = set(np.random.default_rng(cfg.seed).permutation(eps)[:n_val].tolist())
     is_val = np.isin(play.episode, list(val_eps))
     train_x, val_x = play.tactile[~is_val], play.tactile[is_val]
+    torch.manual_seed(cfg.seed)  # the networks' initial weights, as well as the training, follow the seed
     obj = _TactileObjective(cfg, repr_kind, axis_scale(train_x), device)
     logger = ScalarLogger(logdir)
     try:
