@@ -98,7 +98,8 @@ class HeldOffsetConfig:
     candidates: int = 4096  # candidate offsets searched for the best (a fixed set, drawn once)
 
     def __post_init__(self):
-        for f in ("change_moments", "context_dims", "ensemble", "hidden_dim", "fit_steps", "seed_episodes", "candidates"):
+        for f in ("change_moments", "context_dims", "ensemble", "hidden_dim", "fit_steps", "seed_episodes",
+                  "candidates"):
             if getattr(self, f) < 1:
                 raise ValueError(f"held_offset.{f} must be >= 1, got {getattr(self, f)}")
         if self.critic not in ("ensemble", "gp"):
@@ -176,14 +177,10 @@ class _GP:
                     log_ls[:n_ctx].clamp_(np.log(0.05), np.log(20.0))
                     log_ls[n_ctx:].clamp_(np.log(min_offset_ls), np.log(20.0))
                     log_sn.clamp_(np.log(1e-3), np.log(2.0))
-            if best is None or float(nll.detach()) < best[0]:
-                best = (float(nll.detach()), self._proj(log_ls, w).detach(), log_sf.detach(), log_sn.detach(),
-                        w.detach())
-        _, self.P, self.log_sf, self.log_sn, self.w = best
-        with torch.no_grad():
-            K = self._k(self.x, self.x, self.P, self.log_sf) + (torch.exp(2 * self.log_sn) + 1e-6) * eye
-            self.L = torch.linalg.cholesky(K)
-            self.alpha = torch.cholesky_solve(y[:, None], self.L)
+            if best is None or float(nll.detach()) < best[0]:  # keep the factorisation of the best start
+                best = (float(nll.detach()), self._proj(log_ls, w).detach(), log_sf.detach(), w.detach(),
+                        L.detach(), alpha.detach())
+        _, self.P, self.log_sf, self.w, self.L, self.alpha = best
 
     def _proj(self, log_ls, w):
         d = len(log_ls)
@@ -268,21 +265,21 @@ class HeldOffsetAgent:
         c = self.config
         self._fit_pca()
         ctx = np.stack([self._project(r) for r in self.contexts])
-        x = torch.as_tensor(np.concatenate([ctx, np.stack(self.offsets)], 1), dtype=torch.float32,
-                            device=self.device)
+        xn = np.concatenate([ctx, np.stack(self.offsets)], 1).astype(np.float32)
         ret = np.asarray(self.returns, np.float64)
         self.ret_stats = (float(ret.mean()), float(max(ret.std(), 1e-6)))
-        y = torch.as_tensor((ret - self.ret_stats[0]) / self.ret_stats[1], dtype=torch.float32,
-                            device=self.device)[:, None]
+        yn = ((ret - self.ret_stats[0]) / self.ret_stats[1]).astype(np.float32)
         if c.critic == "gp":
             inits, prior = None, None
             if c.kernel == "shift":  # from no shift, and from the offsets of the best episodes regressed on context
                 prior = self._elite_map(ctx, 0.25)
                 inits = [None, prior, self._elite_map(ctx, 0.1)]
-            self.critics = [_GP(x.cpu().numpy(), y[:, 0].cpu().numpy(), kernel=c.kernel, n_ctx=ctx.shape[1],
+            self.critics = [_GP(xn, yn, kernel=c.kernel, n_ctx=ctx.shape[1],
                                 inits=inits, min_offset_ls=c.min_offset_length_scale, prior_mean=prior,
                                 prior_weight=c.shift_prior)]
             return
+        x = torch.as_tensor(xn, device=self.device)
+        y = torch.as_tensor(yn, device=self.device)[:, None]
         gen = torch.Generator().manual_seed(self.seed * 100_003 + len(self.returns))
         self.critics = []
         for _ in range(c.ensemble):
@@ -304,7 +301,8 @@ class HeldOffsetAgent:
 
     def _elite_map(self, ctx: np.ndarray, fraction: float = 0.25) -> np.ndarray:
         """(n_dims, n_ctx) least-squares slope of the offsets of the best-returning ``fraction`` of the episodes (at
-        least 4, at most all) on their projected contexts: a first guess of how the good offset moves with the context."""
+        least 4, at most all) on their projected contexts: a first guess of how the good offset moves with the
+        context."""
         k = min(len(self.returns), max(4, int(len(self.returns) * fraction)))
         top = np.argsort(-np.asarray(self.returns))[:k]
         X = np.concatenate([ctx[top], np.ones((k, 1))], 1).astype(np.float64)
