@@ -1,6 +1,8 @@
 import numpy as np
 import pytest
 
+from tavi.envs import TaviEnv
+from tavi.envs.scene import CameraConfig
 from tavi.learner.held_offset import _GP, HeldOffsetAgent, HeldOffsetConfig, image_change_moments
 from tavi.learner.online import TrainConfig, train_tavi
 from tavi.learner.policy import ResidualPolicy
@@ -138,8 +140,11 @@ def test_training_run_with_the_held_offset_learner(image_encoder, tmp_path):
     tr = train_tavi(cfg, tmp_path / "run", progress=False, max_episodes=2)
     assert np.flatnonzero(tr.mask).tolist() == [16, 17]  # the arm dims of the task's mask
     assert len(tr.agent.returns) == 2 and len(tr.agent.critics) == 1  # the GP
-    assert tr.agent.contexts[0].shape == (2,)  # the centroid of the first frame's change
-    assert np.all((tr.agent.contexts[0] > 0) & (tr.agent.contexts[0] < 1))  # the sponge moved: there is a change
+    # the context (table_change): the object's old plus new place on the table, in units of the arm offset
+    ctx, nominal = tr.agent.contexts[0], tr.task.config.nominal
+    assert ctx.shape == (2,)
+    moved_to = ctx * tr.task.config.arm_offset_scale - [nominal.x, nominal.y]
+    assert np.abs(moved_to - tr.history[0]["placement"][:2]).max() < 0.012  # (the placement's jitter: 3 mm)
     # executed offsets: constant on the arm during the reach, none on the fingers
     act = tr.buffer.action[: tr.task.config.episode_length]
     assert np.all(act[:, :16] == 0) and np.allclose(act[:10, 16:18], act[0, 16:18])
@@ -153,5 +158,71 @@ def test_training_run_with_the_held_offset_learner(image_encoder, tmp_path):
     with pytest.raises(ValueError, match="image or start"):
         TrainConfig(task="sponge_flipping", image_encoder=image_encoder, learner="held_offset",
                     policy_inputs=("proprio",), held_offset=HeldOffsetConfig(context="features"))
+    with pytest.raises(ValueError, match="dims 16 and 17"):
+        train_tavi(TrainConfig(task="sponge_flipping", image_encoder=image_encoder, video_every=0,
+                               learner="held_offset", residual_dims=(0, 4)), tmp_path / "nomask", progress=False,
+                   max_episodes=1)
     with pytest.raises(ValueError, match="learner must be"):
         TrainConfig(task="sponge_flipping", image_encoder=image_encoder, learner="ppo")
+
+
+@pytest.mark.parametrize("task", ["sponge_flipping", "peg_insertion"])
+def test_table_change_context_tracks_where_the_object_moved(task):
+    """Twice the change centroid, back-projected through the camera onto the object's centre plane, is the object's
+    place plus a constant (its place in the reference image): at the 10 evaluation placements it follows the true
+    shift to within a few millimetres (measured: at most 5-6 mm, std 2-3 mm)."""
+    env = TaviEnv(task, image_size=84)
+    cfg = env.config
+    ref = env.reset(seed=0, options={"placement": cfg.nominal})[0]["image"]
+    est, true = [], []
+    for k, p in enumerate(cfg.eval_placements):
+        m = image_change_moments(env.reset(seed=k + 1, options={"placement": p})[0]["image"], ref)
+        est.append(2 * env.camera.backproject(m[0], m[1], cfg.object_height))
+        true.append([env.placement.x, env.placement.y])
+    est, true = np.array(est), np.array(true)
+    err = (est - est.mean(0)) - (true - true.mean(0))
+    assert np.abs(err).max() < 0.008 and err.std(0).max() < 0.004
+    assert np.ptp(true, 0).min() > 0.05  # the placements do move by centimetres
+
+
+def test_camera_backprojection():
+    cam = CameraConfig()
+    np.testing.assert_allclose(cam.backproject(0.5, 0.5, 0.0), cam.target[:2], atol=1e-12)  # the optical axis
+    right, up, _ = cam.axes()
+    x_r, x_l = cam.backproject(0.6, 0.5), cam.backproject(0.4, 0.5)
+    assert np.dot(x_r - x_l, right[:2]) > 0  # image right is world right
+    assert np.dot(cam.backproject(0.5, 0.3) - cam.backproject(0.5, 0.7), up[:2]) > 0  # image top is further away
+    # a plane above the camera is never seen looking down
+    with pytest.raises(ValueError, match="plane"):
+        cam.backproject(0.5, 0.5, height=1.0)
+
+
+def test_table_change_context_starts_at_the_identity_shift():
+    """A bandit whose payoff is a bump at offset = context - k + c (the context in offset units, as table_change's
+    is, k its value where the object lay in the reference image): the agent's shift map is the identity and 30
+    episodes put its choices on unseen contexts onto the bump."""
+    rng = np.random.default_rng(4)
+    mask = np.zeros(23)
+    mask[16:18] = 1
+    c, k = np.array([-0.3, 0.15]), np.array([3.0, -1.0])
+    agent = HeldOffsetAgent(4, 23, HeldOffsetConfig(context="table_change", seed_episodes=15, candidates=1024),
+                            mask=mask, seed=0)
+    for _ in range(30):
+        ctx = rng.uniform(-0.6, 0.6, 2) + k
+        agent.episode_start()
+        agent.set_context(ctx)
+        a = agent.act(None, 0)[16:18]
+        agent.end_episode(float(np.exp(-0.5 * ((a - (ctx - k) - c) ** 2).sum() / 0.3 ** 2) + 0.05 * rng.normal()))
+    w = agent.critics[0].w.numpy() / agent.pca[2][None, :]  # the shift map in the context's own units
+    np.testing.assert_allclose(w, np.eye(2), atol=0.25)
+    errs = []
+    for _ in range(10):
+        ctx = rng.uniform(-0.5, 0.5, 2) + k
+        agent.episode_start()
+        agent.set_context(ctx)
+        errs.append(np.linalg.norm(agent.act(None, 0, eval_mode=True)[16:18] - (ctx - k) - c))
+    assert np.median(errs) < 0.15
+    # nothing changed in an image (no context): the mean context so far
+    agent.episode_start()
+    agent.set_context(np.full(2, np.nan))
+    np.testing.assert_allclose(agent._episode_ctx, np.mean(agent.contexts, 0))

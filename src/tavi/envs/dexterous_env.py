@@ -99,6 +99,7 @@ class TaviEnv(gym.Env):
         self.render_mode = render_mode
         self.render_size = render_size
         cam = CameraConfig(width=max(image_size, render_size), height=max(image_size, render_size))
+        self.camera = cam  # the camera's calibration (a real robot's env supplies its own)
         self.model = build_model(self.task, cam)
         self.data = mujoco.MjData(self.model)
         self._tactile_adr = sensor_addresses(self.model)

@@ -6,10 +6,17 @@ for the whole reach), that is a contextual bandit: context = the first frame, ac
 episode's OT return. This learner solves that bandit directly:
 
 * **context** (``context``), from the first frame only, never from object state:
-  ``"image_change"`` (default): where the first frame differs from the demonstration's first frame — the centroid
+  ``"image_change"``: where the first frame differs from the demonstration's first frame — the centroid
   (and, with ``change_moments`` > 2, the mass and second moments) of the pixels that changed (the robot starts at
   the same home pose, so what changed is the object: its old and new place), standardised with the statistics of
   the training episodes so far;
+  ``"table_change"`` (default): the centroid of that change seen through the calibrated camera (the env's
+  ``camera``) — back-projected onto the horizontal plane at the task's ``object_height`` — times 2 (the change
+  covers the object's old and new place, and its centroid lies half-way between them), in units of the arm
+  offset: where the object lies on the table, plus a constant (its place in the demonstration). A shift of the
+  object asks for the same shift of the wrist, so the shift map below starts at, and is pulled towards, the
+  identity (x to dim 16, y to dim 17) instead of the best episodes' fit (measured at the evaluation placements:
+  within 5-6 mm of the object's true shift, std 2-3 mm);
   ``"features"``: the first frame's image features (the policy input's ``start`` block, else its ``image`` block
   at step 0) projected on their first ``context_dims`` principal components, refitted on the first frames of all
   training episodes so far. That projection is not whitened: the components keep their relative scale.
@@ -19,7 +26,7 @@ episode's OT return. This learner solves that bandit directly:
   *the offset minus a learned linear function of the context*: where the object lies moves the good offset with
   it, and what succeeds relative to that shift is the same everywhere, so ~100 episodes suffice to learn both.
   The shift map is pulled towards a least-squares fit of the best quarter of the episodes' offsets on their
-  contexts (``shift_prior``). ``kernel="ard"`` is a plain RBF with one length scale per input.
+  contexts (``shift_prior``), or towards the identity for ``table_change``. ``kernel="ard"`` is a plain RBF with one length scale per input.
 * **acting**: the first ``seed_episodes`` offsets are uniform random; then, in training, the best of a fixed set of
   candidate offsets by the GP's upper confidence bound (or, for the ensemble, Thompson sampling: one member drawn
   per episode). Evaluation takes the best posterior mean (the ensemble's mean). The offset is in actor units
@@ -43,7 +50,9 @@ from torch import nn
 from .._device import pick_device
 
 
-CONTEXTS = ("image_change", "features")
+CONTEXTS = ("image_change", "table_change", "features")
+#: Action dims of the wrist's x and y position offsets: what a ``table_change`` context's two entries move.
+ARM_XY_DIMS = (16, 17)
 
 
 def image_change_moments(image: np.ndarray, reference: np.ndarray, threshold: float = 30.0) -> np.ndarray:
@@ -70,7 +79,7 @@ def image_change_moments(image: np.ndarray, reference: np.ndarray, threshold: fl
 
 @dataclass(frozen=True)
 class HeldOffsetConfig:
-    context: str = "image_change"  # or "features"
+    context: str = "table_change"  # or "image_change", "features"
     change_threshold: float = 30.0  # image_change: summed |RGB difference| (0-765) that counts as changed
     change_moments: int = 2  # image_change: how many of the moments (centroid x, y, mass, xx, yy, xy) to use
     context_dims: int = 8  # features: principal components of the first frame's image features
@@ -86,8 +95,9 @@ class HeldOffsetConfig:
     # gp: lower bound of the kernel's length scales of the offset dims (actor units; 0.3 = 1.2 cm on the sponge's
     # and the peg's wrist): the successes of both tasks cover at least that much, and shorter ones fitted noise
     min_offset_length_scale: float = 0.3
-    # gp, shift: weight of |A - A_elite|² added to the negative log marginal likelihood, A_elite = the least-squares
-    # map from context to offset of the best-returning quarter of the episodes (0: A by marginal likelihood alone)
+    # gp, shift: weight of |A - A_prior|² added to the negative log marginal likelihood, A_prior = the least-squares
+    # map from context to offset of the best-returning quarter of the episodes (context table_change: the identity)
+    # (0: A by marginal likelihood alone)
     shift_prior: float = 20.0
     # "relu", or "tanh": saturating units, which extrapolate flatter beyond the offsets tried so far
     activation: str = "relu"
@@ -247,10 +257,11 @@ class HeldOffsetAgent:
         return ((np.asarray(raw, np.float64) - mean) @ comps.T / scale).astype(np.float32)
 
     def _fit_pca(self) -> None:
-        """The context projection: standardisation (image_change) or principal components (features)."""
+        """The context projection: standardisation (image_change, table_change) or principal components
+        (features)."""
         x = np.stack(self.contexts).astype(np.float64)
         mean = x.mean(0)
-        if self.config.context == "image_change":
+        if self.config.context != "features":
             std = x.std(0)
             std = np.maximum(std, 1e-3 * max(float(std.max()), 1e-12))
             self.pca = (mean, np.eye(x.shape[1]), std)
@@ -271,7 +282,10 @@ class HeldOffsetAgent:
         yn = ((ret - self.ret_stats[0]) / self.ret_stats[1]).astype(np.float32)
         if c.critic == "gp":
             inits, prior = None, None
-            if c.kernel == "shift":  # from no shift, and from the offsets of the best episodes regressed on context
+            if c.kernel == "shift" and c.context == "table_change":  # the object's shift is the wrist's
+                prior = self._identity_map()
+                inits = [prior]
+            elif c.kernel == "shift":  # from no shift, and from the offsets of the best episodes regressed on context
                 prior = self._elite_map(ctx, 0.25)
                 inits = [None, prior, self._elite_map(ctx, 0.1)]
             self.critics = [_GP(xn, yn, kernel=c.kernel, n_ctx=ctx.shape[1],
@@ -309,6 +323,18 @@ class HeldOffsetAgent:
         coef, *_ = np.linalg.lstsq(X, np.stack(self.offsets)[top].astype(np.float64), rcond=None)
         return coef[:-1].T
 
+    def _identity_map(self) -> np.ndarray:
+        """(n_dims, 2) shift map of a ``table_change`` context (in the offset's units) in projected context units:
+        the context's x moves dim 16, its y dim 17, one to one."""
+        std = self.pca[2]
+        if len(std) != len(ARM_XY_DIMS):
+            raise ValueError(f"a table_change context has {len(ARM_XY_DIMS)} entries, got {len(std)}")
+        out = np.zeros((len(self.dims), len(std)))
+        for i, d in enumerate(self.dims):
+            if d in ARM_XY_DIMS:
+                out[i, ARM_XY_DIMS.index(d)] = std[ARM_XY_DIMS.index(d)]
+        return out
+
     @torch.no_grad()
     def values(self, context: np.ndarray, offsets: np.ndarray) -> np.ndarray:
         """(ensemble, N) predicted episode returns of ``offsets`` (N, n_dims) for one raw context vector."""
@@ -342,8 +368,15 @@ class HeldOffsetAgent:
         self.held, self._episode_ctx = None, None
 
     def set_context(self, context: np.ndarray) -> None:
-        """The running episode's context (raw: image-change moments or image features of its first frame)."""
-        self._episode_ctx = np.asarray(context, np.float64).reshape(-1).copy()
+        """The running episode's context (raw: image-change moments, the object's shift on the table or image
+        features of its first frame). Non-finite entries (nothing changed in the image: the object lies where it
+        lay in the demonstration) take the mean of the training episodes' contexts so far (0 before any)."""
+        ctx = np.asarray(context, np.float64).reshape(-1).copy()
+        bad = ~np.isfinite(ctx)
+        if bad.any():
+            fill = np.mean(self.contexts, 0) if self.contexts else np.zeros_like(ctx)
+            ctx[bad] = fill[bad]
+        self._episode_ctx = ctx
 
     def act(self, obs: np.ndarray, step: int, eval_mode: bool = False, scale: np.ndarray | None = None) -> np.ndarray:
         """The episode's held offset (chosen at its first step from the context), times the mask multiplier

@@ -35,7 +35,7 @@ from ..reward import OTRewarder, RewardConfig
 from ..tasks import DEFAULT_TASK, TASK_NAMES, make_task
 from .drqv2 import DrQv2Agent, DrQv2Config
 from .features import POLICY_INPUTS, FeatureExtractor
-from .held_offset import HeldOffsetAgent, HeldOffsetConfig, image_change_moments
+from .held_offset import ARM_XY_DIMS, HeldOffsetAgent, HeldOffsetConfig, image_change_moments
 from .replay import ReplayBuffer
 from .residual import compose_action, demo_reach_window, executed_offset
 
@@ -161,6 +161,7 @@ class TaviTrainer:
         self.run_dir.mkdir(parents=True, exist_ok=True)
         self.task = make_task(c.task)
         self.env = TaviEnv(self.task, image_size=c.image_size, render_mode="rgb_array")
+        self.camera = self.env.camera  # calibration: the table_change context back-projects through it
         self.low, self.high = _action_bounds()
         self.mask = self.task.config.offset_mask.astype(np.float64)
         if c.residual_dims is not None:
@@ -173,6 +174,10 @@ class TaviTrainer:
             if not self.mask.any():
                 raise ValueError(f"task {c.task} has no arm dims in its residual mask; give residual_dims for the "
                                  "held_offset learner")
+        if c.learner == "held_offset" and c.held_offset.context == "table_change" \
+                and not self.mask[list(ARM_XY_DIMS)].any():
+            raise ValueError("the held_offset learner's table_change context moves the wrist's x and y (dims 16 and "
+                             "17); the offset mask has neither")
         self.scale = self.task.config.offset_scale.astype(np.float64)
         self.pivot = self.task.config.rotation_pivot
         image_enc, tactile_enc = _load_encoder(c.image_encoder), _load_encoder(c.tactile_encoder)
@@ -250,6 +255,12 @@ class TaviTrainer:
         ho = self.config.held_offset
         if ho.context == "image_change":
             return image_change_moments(obs["image"], self.demo_first_image, ho.change_threshold)[:ho.change_moments]
+        if ho.context == "table_change":
+            m = image_change_moments(obs["image"], self.demo_first_image, ho.change_threshold)
+            if m[2] <= 0:  # nothing changed
+                return np.full(2, np.nan)
+            xy = self.camera.backproject(m[0], m[1], self.task.config.object_height)
+            return 2.0 * xy / self.task.config.arm_offset_scale
         return vec[self._context_block]
 
     # -------------------------------------------------------------------------------------------- episodes

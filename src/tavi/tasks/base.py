@@ -86,6 +86,8 @@ class TaskConfig:
         home_arm: palm pose at reset (xyz m, quaternion w x y z).
         placement_jitter: half-range of the uniform noise (x m, y m, yaw rad) added to every placement at reset,
             drawn from the episode's seed: no real object is ever put down twice at exactly the same spot.
+        object_height: height (m) above the table of the moved object's centre: the plane onto which the
+            held-offset learner's ``table_change`` context back-projects where the first image changed.
     """
 
     name: str
@@ -101,6 +103,7 @@ class TaskConfig:
     arm_rotation_scale: float = 0.0
     rotation_pivot: tuple[float, float, float] | None = None
     placement_jitter: tuple[float, float, float] = (0.003, 0.003, 0.03)
+    object_height: float = 0.0
     description: str = ""
 
     def __post_init__(self):

@@ -123,6 +123,7 @@ CONFIG = TaskConfig(
     residual_dims=(0, 4, 8, 12, 16, 17),
     hand_offset_scale=0.1,
     arm_offset_scale=0.05,
+    object_height=PEG_HALF_HEIGHT,
     home_joints=tuple(OPEN),
     home_arm=tuple(wrist_pose_for_grasp((NOMINAL.x, NOMINAL.y, GRASP_HEIGHT + 0.15), GRASP_POINT)),
 )

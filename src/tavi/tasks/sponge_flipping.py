@@ -115,6 +115,7 @@ CONFIG = TaskConfig(
     residual_dims=(0, 4, 12, 16, 17),
     hand_offset_scale=0.3,
     arm_offset_scale=0.04,
+    object_height=SPONGE_HALF[2],
     # Only used when an ablation adds the wrist's rotation dims (19-21): turn about the pinch point.
     arm_rotation_scale=0.5,
     rotation_pivot=tuple(GRASP_POINT),
