@@ -1,4 +1,6 @@
 # Quick start: `make run` (set up, then run the main job) and `make test` (set up, then run the tests).
+# `make run` trains with the episode-level learner (the one that learns these tasks here); `make run-paper` with
+# the paper's DrQ-v2 learner.
 PYTHON ?= python3
 VENV ?= .venv
 PY := $(VENV)/bin/python
@@ -9,7 +11,7 @@ TASK ?= sponge_flipping
 TORCH_SPEC ?= torch==2.13.0
 export MUJOCO_GL ?= egl
 
-.PHONY: setup run test bench clean
+.PHONY: setup run run-paper test bench clean
 
 $(VENV)/.installed: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -21,7 +23,10 @@ $(VENV)/.installed: pyproject.toml
 setup: $(VENV)/.installed
 
 run: setup
-	$(VENV)/bin/tavi run --task $(TASK) --out runs/$(TASK)
+	$(VENV)/bin/tavi run --task $(TASK) --out runs/$(TASK) --learner held_offset --arm-offset-window reach
+
+run-paper: setup
+	$(VENV)/bin/tavi run --task $(TASK) --out runs/$(TASK)_paper
 
 test: setup
 	$(PY) -m pytest

@@ -6,9 +6,14 @@ plane by (the object's offset + d) through the reach and grasp (the window of ``
 units: multiples of its ``arm_offset_scale``; the offset is clipped to [-1, 1] of them, as the learners' is), and
 records success and, with ``--encoder``, the OT cost of the last 10 frames against the demonstration's last frame
 (the paper's reward is minus a scale times it). It prints, per placement, the grid of successes (rows: d_x from
--half to +half, columns: d_y) and, with an encoder, whether the lowest-cost offset succeeds. Usage::
+-half to +half, columns: d_y) and, with an encoder, whether the lowest-cost offset succeeds.
+
+``--placements random --episodes K`` instead tries every d at the same K random training placements (each with
+its own placement jitter) and prints the grid of success rates: what one correction relative to the object's
+offset, the same everywhere, achieves. Usage::
 
     python benchmarks/success_map.py --task sponge_flipping --encoder runs/encoders/sponge_flipping/image_tavi.pt
+    python benchmarks/success_map.py --task sponge_flipping --placements random --episodes 24 --half 0.75 --n 13
 """
 
 from __future__ import annotations
@@ -25,10 +30,12 @@ def main() -> None:
     p.add_argument("--encoder", help="image encoder file (tavi encoder train), for the OT cost")
     p.add_argument("--half", type=float, default=0.5, help="grid half width, actor units (default 0.5)")
     p.add_argument("--n", type=int, default=9, help="grid points per axis (default 9)")
+    p.add_argument("--placements", choices=("eval", "random"), default="eval")
+    p.add_argument("--episodes", type=int, default=24, help="random placements (--placements random)")
     p.add_argument("--json", action="store_true", help="also print every rollout")
     args = p.parse_args()
-    if args.n < 1 or args.half < 0:
-        p.error("--n must be >= 1 and --half >= 0")
+    if args.n < 1 or args.half < 0 or args.episodes < 1:
+        p.error("--n and --episodes must be >= 1 and --half >= 0")
 
     import torch
 
@@ -36,9 +43,10 @@ def main() -> None:
     from tavi.envs.dexterous_env import _action_bounds
     from tavi.evaluation import ExpertPolicy, run_episode
     from tavi.learner.residual import demo_reach_window
+    from tavi.reward.ot import cosine_cost
 
     torch.set_num_threads(1)
-    env = TaviEnv(args.task)
+    env = TaviEnv(args.task, render_image=args.encoder is not None)  # images only for the OT cost
     cfg = env.task.config
     low, high = _action_bounds()
     demo = run_episode(env, ExpertPolicy(env.task), placement=cfg.nominal, seed=0, record=True)
@@ -47,31 +55,49 @@ def main() -> None:
     enc = goal = None
     if args.encoder:
         from tavi.encoders.encoder import load_encoder
-        from tavi.reward.ot import cosine_cost
 
         enc = load_encoder(args.encoder)
         goal = enc.encode(demo.observations[-1]["image"][None])
     grid = np.linspace(-args.half, args.half, args.n) if args.n > 1 else np.zeros(1)
 
+    def rollout(pl, seed, d):
+        """Success and (with an encoder) OT cost of the demo replayed with the held shift need + d."""
+        need = np.array([pl.x - cfg.nominal.x, pl.y - cfg.nominal.y]) / cfg.arm_offset_scale
+        shift = np.clip(need + d, -1.0, 1.0) * cfg.arm_offset_scale
+        obs, _ = env.reset(seed=seed, options={"placement": pl})
+        images = []
+        for t in range(cfg.episode_length):
+            act = acts[min(t, len(acts) - 1)].copy()
+            act[16:18] += window[min(t, len(window) - 1)] * shift
+            act[:19] = np.clip(act[:19], low[:19], high[:19])
+            obs, _, _, _, info = env.step(act)
+            images.append(obs["image"])
+        cost = float(cosine_cost(enc.encode(np.stack(images[-10:])), goal).mean()) if enc is not None else np.nan
+        return bool(info["success"]), cost
+
     rows, summary = [], []
+    if args.placements == "random":
+        rng = np.random.default_rng(100)
+        places = [env.task.sample_placement(rng) for _ in range(args.episodes)]
+        rate = np.zeros((len(grid), len(grid)))
+        for a, dx in enumerate(grid):
+            for b, dy in enumerate(grid):
+                succ = [rollout(pl, 1000 + k, [dx, dy])[0] for k, pl in enumerate(places)]
+                rate[a, b] = np.mean(succ)
+                rows.append({"d": [float(dx), float(dy)], "success_rate": round(float(rate[a, b]), 3)})
+            print(f"{dx:+.3f} " + " ".join(f"{v:4.2f}" for v in rate[a]), flush=True)
+        best = np.unravel_index(np.argmax(rate), rate.shape)
+        print(json.dumps({"task": args.task, "placements": "random", "episodes": args.episodes,
+                          "grid": grid.round(4).tolist(), "best_d": [float(grid[best[0]]), float(grid[best[1]])],
+                          "best_success_rate": round(float(rate[best]), 3), "rows": rows}))
+        return
     for i, pl in enumerate(cfg.eval_placements):
         need = np.array([pl.x - cfg.nominal.x, pl.y - cfg.nominal.y]) / cfg.arm_offset_scale
         succ = np.zeros((len(grid), len(grid)), bool)
         cost = np.full((len(grid), len(grid)), np.nan)
         for a, dx in enumerate(grid):
             for b, dy in enumerate(grid):
-                shift = np.clip(need + [dx, dy], -1.0, 1.0) * cfg.arm_offset_scale
-                obs, _ = env.reset(seed=0, options={"placement": pl})
-                images = []
-                for t in range(cfg.episode_length):
-                    act = acts[min(t, len(acts) - 1)].copy()
-                    act[16:18] += window[min(t, len(window) - 1)] * shift
-                    act[:19] = np.clip(act[:19], low[:19], high[:19])
-                    obs, _, _, _, info = env.step(act)
-                    images.append(obs["image"])
-                succ[a, b] = bool(info["success"])
-                if enc is not None:
-                    cost[a, b] = float(cosine_cost(enc.encode(np.stack(images[-10:])), goal).mean())
+                succ[a, b], cost[a, b] = rollout(pl, 0, [dx, dy])
                 rows.append({"placement": i, "d": [float(dx), float(dy)], "success": bool(succ[a, b]),
                              **({"cost": round(float(cost[a, b]), 4)} if enc is not None else {})})
         s = {"placement": i, "yaw": round(pl.yaw, 3), "object_offset": np.round(need, 3).tolist(),

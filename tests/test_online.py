@@ -13,8 +13,8 @@ SMALL = DrQv2Config(seed_steps=60, ou_steps=60, batch_size=32, hidden_dim=32, fe
 
 
 def _cfg(enc, **kw):
-    kw = {"video_every": 0, **kw}
-    return TrainConfig(task="peg_insertion", steps=10_000, image_encoder=enc, agent=SMALL, **kw)
+    kw = {"video_every": 0, "steps": 10_000, **kw}
+    return TrainConfig(task="peg_insertion", image_encoder=enc, agent=SMALL, **kw)
 
 
 def test_smoke_training_run_writes_a_loadable_run(image_encoder, tmp_path):
@@ -142,3 +142,12 @@ def test_reach_window_confines_arm_offsets_to_the_grasp(image_encoder, tmp_path)
     assert np.any(tr.buffer.action[:T][late][:, [0, 4, 8, 12]] != 0)
     with pytest.raises(ValueError, match="arm_offset_window"):
         _cfg(image_encoder, arm_offset_window="sometimes")
+
+
+def test_training_never_exceeds_the_step_budget(image_encoder, tmp_path):
+    """Whole episodes while the next fits: a budget of 2.5 episodes trains 2; less than one is a clear error."""
+    T = 95  # peg insertion's episode length
+    tr = train_tavi(_cfg(image_encoder, steps=2 * T + T // 2), tmp_path / "run", progress=False)
+    assert tr.episode == 2 and tr.global_step == 2 * T
+    with pytest.raises(ValueError, match="less than one peg_insertion episode"):
+        train_tavi(_cfg(image_encoder, steps=T - 1), tmp_path / "short", progress=False)

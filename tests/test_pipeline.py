@@ -33,5 +33,5 @@ def test_quick_run_takes_learner_settings(tmp_path):
         assert cfg["agent"]["mc_target"] is True and cfg["agent"]["noise_hold"] == 5
         assert cfg["agent"]["seed_steps"] == 100  # the quick size stays where not overridden
     assert res["learner"] == "drqv2"
-    assert res["env_steps"] >= 150 and 0 <= res["success_rate"] <= 1
+    assert res["env_steps"] == 95 and 0 <= res["success_rate"] <= 1  # whole episodes within the 150-step budget
     assert (tmp_path / "run" / "report.html").is_file()

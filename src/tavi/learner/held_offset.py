@@ -92,9 +92,10 @@ class HeldOffsetConfig:
     # gp: "ard" (one length scale per input) or "shift" (the payoff is a function of the offset minus a learned
     # linear function of the context, plus a slow dependence on the context)
     kernel: str = "shift"
-    # gp: lower bound of the kernel's length scales of the offset dims (actor units; 0.3 = 1.2 cm on the sponge's
-    # and the peg's wrist): the successes of both tasks cover at least that much, and shorter ones fitted noise
-    min_offset_length_scale: float = 0.3
+    # gp: lower bound of the kernel's length scales of the offset dims (actor units; 0.15 = 6 mm on the sponge's
+    # wrist, 7.5 mm on the peg's): the sponge's failing stripes are about 5 mm wide. With the image_change context's
+    # learned map 0.3 was better (shorter ones fitted noise); with table_change's identity map, 0.15 was
+    min_offset_length_scale: float = 0.15
     # gp, shift: weight of |A - A_prior|² added to the negative log marginal likelihood, A_prior = the least-squares
     # map from context to offset of the best-returning quarter of the episodes (context table_change: the identity)
     # (0: A by marginal likelihood alone)

@@ -160,6 +160,9 @@ class TaviTrainer:
         self.run_dir = Path(run_dir)
         self.run_dir.mkdir(parents=True, exist_ok=True)
         self.task = make_task(c.task)
+        if c.steps < self.task.config.episode_length:
+            raise ValueError(f"steps ({c.steps}) is less than one {c.task} episode "
+                             f"({self.task.config.episode_length} env steps): nothing would be trained")
         self.env = TaviEnv(self.task, image_size=c.image_size, render_mode="rgb_array")
         self.camera = self.env.camera  # calibration: the table_change context back-projects through it
         self.low, self.high = _action_bounds()
@@ -348,7 +351,8 @@ class TaviTrainer:
 
     # -------------------------------------------------------------------------------------------- loop
     def train(self, progress: bool = True, max_episodes: int | None = None) -> dict:
-        """Train until ``config.steps`` env steps (or ``max_episodes`` more episodes, for tests)."""
+        """Train whole episodes while the next one fits in ``config.steps`` env steps (or ``max_episodes`` more
+        episodes, for tests): the budget is never exceeded (10 000 steps: 105 episodes of 95 steps)."""
         from tqdm.auto import tqdm
 
         from ..data.video import write_video
@@ -357,7 +361,8 @@ class TaviTrainer:
         t0 = time.perf_counter()
         bar = tqdm(total=c.steps, initial=self.global_step, disable=not progress, desc=f"TAVI {c.task}", unit="step")
         done_here = 0
-        while self.global_step < c.steps and (max_episodes is None or done_here < max_episodes):
+        episode_steps = self.task.config.episode_length
+        while self.global_step + episode_steps <= c.steps and (max_episodes is None or done_here < max_episodes):
             video = c.video_every > 0 and self.episode % c.video_every == 0
             ep = self.run_episode(train=True, video=video)
             frames = ep.pop("frames")
