@@ -226,3 +226,19 @@ def test_table_change_context_starts_at_the_identity_shift():
     agent.episode_start()
     agent.set_context(np.full(2, np.nan))
     np.testing.assert_allclose(agent._episode_ctx, np.mean(agent.contexts, 0))
+
+
+def test_offset_length_scales_stay_within_their_bounds():
+    """A payoff that ignores the second offset dim: unbounded, the GP's length scale along it grows far beyond the
+    action box (a flat fit, which leaves that dim's choice to chance); with max_offset_ls it stays at the bound."""
+    rng = np.random.default_rng(5)
+    x = np.concatenate([rng.normal(size=(60, 1)), rng.uniform(-1, 1, (60, 2))], 1)
+    y = np.exp(-0.5 * (x[:, 1] - 0.3) ** 2 / 0.3 ** 2) + 0.05 * rng.normal(size=60)
+    y = (y - y.mean()) / y.std()
+    ls = lambda g: 1.0 / np.diag(g.P.numpy())  # noqa: E731 (the kernel's length scales; P is diagonal here)
+    free = _GP(x, y, kernel="ard", n_ctx=1, min_offset_ls=0.15)
+    capped = _GP(x, y, kernel="ard", n_ctx=1, min_offset_ls=0.15, max_offset_ls=1.0)
+    assert ls(free)[2] > 2.0 and ls(capped)[2] <= 1.0 + 1e-9
+    assert 0.15 - 1e-9 <= ls(capped)[1] < 1.0  # the dim that matters keeps a short length scale
+    with pytest.raises(ValueError, match="max_offset_length_scale"):
+        HeldOffsetConfig(min_offset_length_scale=0.5, max_offset_length_scale=0.3)

@@ -96,6 +96,10 @@ class HeldOffsetConfig:
     # wrist, 7.5 mm on the peg's): the sponge's failing stripes are about 5 mm wide. With the image_change context's
     # learned map 0.3 was better (shorter ones fitted noise); with table_change's identity map, 0.15 was
     min_offset_length_scale: float = 0.15
+    # gp: upper bound of the offset dims' length scales (actor units; the action box is 2 wide). A flat fit along
+    # one dim (peg seed 5: 15) leaves that dim's choice to chance; a bound of 1 repaired that seed (3 -> 7/10) and
+    # seed 6 (6 -> 10) but broke seed 2 (10 -> 5): no bound by default
+    max_offset_length_scale: float = 20.0
     # gp, shift: weight of |A - A_prior|² added to the negative log marginal likelihood, A_prior = the least-squares
     # map from context to offset of the best-returning quarter of the episodes (context table_change: the identity)
     # (0: A by marginal likelihood alone)
@@ -123,8 +127,9 @@ class HeldOffsetConfig:
             raise ValueError(f"held_offset.change_moments must be 1..6, got {self.change_moments}")
         if self.context not in CONTEXTS:
             raise ValueError(f"held_offset.context must be one of {CONTEXTS}, got {self.context!r}")
-        if self.shift_prior < 0 or self.min_offset_length_scale <= 0:
-            raise ValueError("held_offset.shift_prior must be >= 0 and held_offset.min_offset_length_scale > 0")
+        if self.shift_prior < 0 or not 0 < self.min_offset_length_scale <= self.max_offset_length_scale:
+            raise ValueError("held_offset.shift_prior must be >= 0 and 0 < held_offset.min_offset_length_scale <= "
+                             "max_offset_length_scale")
         if self.lr <= 0 or self.weight_decay < 0:
             raise ValueError("held_offset.lr must be > 0 and held_offset.weight_decay >= 0")
 
@@ -151,7 +156,7 @@ class _GP:
 
     def __init__(self, x: np.ndarray, y: np.ndarray, kernel: str = "ard", n_ctx: int = 0, steps: int = 150,
                  lr: float = 0.05, inits: list[np.ndarray | None] | None = None, min_offset_ls: float = 0.05,
-                 prior_mean: np.ndarray | None = None, prior_weight: float = 0.0):
+                 prior_mean: np.ndarray | None = None, prior_weight: float = 0.0, max_offset_ls: float = 20.0):
         self.x = torch.as_tensor(x, dtype=torch.float64)
         y = torch.as_tensor(y, dtype=torch.float64)
         self.kernel, self.n_ctx = kernel, n_ctx
@@ -186,7 +191,7 @@ class _GP:
                 opt.step()
                 with torch.no_grad():
                     log_ls[:n_ctx].clamp_(np.log(0.05), np.log(20.0))
-                    log_ls[n_ctx:].clamp_(np.log(min_offset_ls), np.log(20.0))
+                    log_ls[n_ctx:].clamp_(np.log(min_offset_ls), np.log(max(max_offset_ls, min_offset_ls)))
                     log_sn.clamp_(np.log(1e-3), np.log(2.0))
             if best is None or float(nll.detach()) < best[0]:  # keep the factorisation of the best start
                 best = (float(nll.detach()), self._proj(log_ls, w).detach(), log_sf.detach(), w.detach(),
@@ -291,7 +296,7 @@ class HeldOffsetAgent:
                 inits = [None, prior, self._elite_map(ctx, 0.1)]
             self.critics = [_GP(xn, yn, kernel=c.kernel, n_ctx=ctx.shape[1],
                                 inits=inits, min_offset_ls=c.min_offset_length_scale, prior_mean=prior,
-                                prior_weight=c.shift_prior)]
+                                prior_weight=c.shift_prior, max_offset_ls=c.max_offset_length_scale)]
             return
         x = torch.as_tensor(xn, device=self.device)
         y = torch.as_tensor(yn, device=self.device)[:, None]
