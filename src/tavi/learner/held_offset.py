@@ -98,7 +98,7 @@ class HeldOffsetConfig:
     min_offset_length_scale: float = 0.15
     # gp: upper bound of the offset dims' length scales (actor units; the action box is 2 wide). A flat fit along
     # one dim (peg seed 5: 15) leaves that dim's choice to chance; a bound of 1 repaired that seed (3 -> 7/10) and
-    # seed 6 (6 -> 10) but broke seed 2 (10 -> 5): no bound by default
+    # seed 6 (6 -> 10) but broke peg seed 2 (10 -> 5) and sponge seed 1 (9 -> 1): no bound by default
     max_offset_length_scale: float = 20.0
     # gp, shift: weight of |A - A_prior|² added to the negative log marginal likelihood, A_prior = the least-squares
     # map from context to offset of the best-returning quarter of the episodes (context table_change: the identity)
