@@ -242,3 +242,20 @@ def test_offset_length_scales_stay_within_their_bounds():
     assert 0.15 - 1e-9 <= ls(capped)[1] < 1.0  # the dim that matters keeps a short length scale
     with pytest.raises(ValueError, match="max_offset_length_scale"):
         HeldOffsetConfig(min_offset_length_scale=0.5, max_offset_length_scale=0.3)
+
+
+def test_relative_seed_offsets_follow_the_objects_estimated_shift():
+    rng = np.random.default_rng(6)
+    mask = np.zeros(23)
+    mask[16:18] = 1
+    agent = HeldOffsetAgent(4, 23, HeldOffsetConfig(context="table_change", seed_episodes=50, seed_relative=0.3),
+                            mask=mask, seed=0)
+    k = np.array([3.0, -1.0])
+    for _ in range(30):
+        ctx = rng.uniform(-0.6, 0.6, 2) + k
+        agent.episode_start()
+        agent.set_context(ctx)
+        a = agent.act(None, 0)[16:18]
+        shift = ctx - np.mean(agent.contexts + [ctx], 0)
+        assert np.all(np.abs(a - shift) <= 0.3 + 1e-9)  # within the half-width around the estimated shift
+        agent.end_episode(0.0)

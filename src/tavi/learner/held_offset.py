@@ -110,6 +110,10 @@ class HeldOffsetConfig:
     lr: float = 3e-3
     weight_decay: float = 1e-3
     seed_episodes: int = 20  # uniform random offsets before the first fit (10 was measured worse)
+    # table_change: > 0 draws the seed episodes' offsets uniformly within this half-width around the object's
+    # estimated shift instead of over the whole box (0.6, on 8 seeds: peg 8.0, sponge 7.4, against the whole box's
+    # 8.0 and 8.0: off by default)
+    seed_relative: float = 0.0
     candidates: int = 4096  # candidate offsets searched for the best (a fixed set, drawn once)
 
     def __post_init__(self):
@@ -360,7 +364,18 @@ class HeldOffsetAgent:
         if not self.critics:  # before the first fit: the base policy in evaluation, random offsets in training
             if eval_mode:
                 return np.zeros(len(self.dims))
-            return self.rng.uniform(-1, 1, len(self.dims))
+            u = self.rng.uniform(-1, 1, len(self.dims))
+            if self.config.seed_relative > 0 and self.config.context == "table_change":
+                # around the object's estimated shift: the context less the mean context so far (the contexts'
+                # constant is twice the demonstration's object place; the placements centre on it)
+                seen = np.stack(self.contexts + [context])
+                shift = np.asarray(context) - seen.mean(0)
+                out = u * self.config.seed_relative
+                for i, d in enumerate(self.dims):
+                    if d in ARM_XY_DIMS:
+                        out[i] += shift[ARM_XY_DIMS.index(d)]
+                return np.clip(out, -1.0, 1.0)
+            return u
         q = self.values(context, self.candidates)
         if self.config.critic == "gp":  # upper confidence bound in training, the posterior mean in evaluation
             mean, std = q.mean(0), (q[1] - q[0]) / 2
