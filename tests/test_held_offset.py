@@ -259,3 +259,30 @@ def test_relative_seed_offsets_follow_the_objects_estimated_shift():
         shift = ctx - np.mean(agent.contexts + [ctx], 0)
         assert np.all(np.abs(a - shift) <= 0.3 + 1e-9)  # within the half-width around the estimated shift
         agent.end_episode(0.0)
+
+
+def test_pessimistic_evaluation_prefers_offsets_the_data_support():
+    """eval_std_penalty > 0 trades posterior mean for certainty: from 12 episodes of a bump, the penalised choice has
+    a lower posterior mean and a markedly lower posterior std than the plain mean's (0.04 vs 0.17 here)."""
+    rng = np.random.default_rng(2)
+    mask = np.zeros(23)
+    mask[16:18] = 1
+    agent = HeldOffsetAgent(4, 23, HeldOffsetConfig(context="table_change", seed_episodes=5, candidates=2048),
+                            mask=mask, seed=0)
+    offsets = rng.uniform(-1, 1, (12, 2))
+    agent.contexts = [c for c in rng.uniform(-0.5, 0.5, (12, 2))]
+    agent.offsets = [o.astype(np.float32) for o in offsets]
+    bump = np.exp(-0.5 * ((offsets - 0.3) ** 2).sum(1) / 0.3 ** 2)
+    agent.returns = [float(r) for r in bump + 0.1 * rng.normal(size=12)]
+    agent._fit()
+    chosen = {}
+    for k in (0.0, 3.0):
+        agent.config = HeldOffsetConfig(**{**agent.config.to_dict(), "eval_std_penalty": k})
+        agent.episode_start()
+        agent.set_context(np.zeros(2))
+        chosen[k] = agent.act(None, 0, eval_mode=True)[16:18]
+    q = agent.values(np.zeros(2), np.stack([chosen[0.0], chosen[3.0]]))
+    mean, std = q.mean(0), (q[1] - q[0]) / 2
+    assert std[1] < 0.5 * std[0] and mean[1] < mean[0]
+    with pytest.raises(ValueError, match="eval_std_penalty"):
+        HeldOffsetConfig(eval_std_penalty=-1.0)

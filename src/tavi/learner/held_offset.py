@@ -89,6 +89,9 @@ class HeldOffsetConfig:
     # likelihood), upper confidence bound mean + ucb_beta * std
     critic: str = "gp"
     ucb_beta: float = 1.5
+    # gp, evaluation: the offset maximising mean - eval_std_penalty * std (0: the posterior mean). Measured on the
+    # defaults' 8 seeds (re-evaluated): 0.5 / 1 / 2 gave peg 8.6 / 8.9 / 8.9 and sponge 7.8 / 7.6 / 7.9 (0: 8.0, 8.0)
+    eval_std_penalty: float = 0.0
     # gp: "ard" (one length scale per input) or "shift" (the payoff is a function of the offset minus a learned
     # linear function of the context, plus a slow dependence on the context)
     kernel: str = "shift"
@@ -134,6 +137,8 @@ class HeldOffsetConfig:
         if self.shift_prior < 0 or not 0 < self.min_offset_length_scale <= self.max_offset_length_scale:
             raise ValueError("held_offset.shift_prior must be >= 0 and 0 < held_offset.min_offset_length_scale <= "
                              "max_offset_length_scale")
+        if self.eval_std_penalty < 0 or self.ucb_beta < 0:
+            raise ValueError("held_offset.eval_std_penalty and held_offset.ucb_beta must be >= 0")
         if self.lr <= 0 or self.weight_decay < 0:
             raise ValueError("held_offset.lr must be > 0 and held_offset.weight_decay >= 0")
 
@@ -379,7 +384,7 @@ class HeldOffsetAgent:
         q = self.values(context, self.candidates)
         if self.config.critic == "gp":  # upper confidence bound in training, the posterior mean in evaluation
             mean, std = q.mean(0), (q[1] - q[0]) / 2
-            v = mean if eval_mode else mean + self.config.ucb_beta * std
+            v = mean - self.config.eval_std_penalty * std if eval_mode else mean + self.config.ucb_beta * std
         else:
             v = q.mean(0) if eval_mode else q[self.rng.integers(len(q))]
         return self.candidates[int(np.argmax(v))].astype(np.float64)
