@@ -26,10 +26,12 @@ episode's OT return. This learner solves that bandit directly:
   *the offset minus a learned linear function of the context*: where the object lies moves the good offset with
   it, and what succeeds relative to that shift is the same everywhere, so ~100 episodes suffice to learn both.
   The shift map is pulled towards a least-squares fit of the best quarter of the episodes' offsets on their
-  contexts (``shift_prior``), or towards the identity for ``table_change``. ``kernel="ard"`` is a plain RBF with one length scale per input.
-* **acting**: the first ``seed_episodes`` offsets are uniform random; then, in training, the best of a fixed set of
-  candidate offsets by the GP's upper confidence bound (or, for the ensemble, Thompson sampling: one member drawn
-  per episode). Evaluation takes the best posterior mean (the ensemble's mean). The offset is in actor units
+  contexts (``shift_prior``), or towards the identity for ``table_change``. ``kernel="ard"`` is a plain RBF with
+  one length scale per input.
+* **acting**: the first ``seed_episodes`` offsets are uniform random (over the box, or with ``seed_relative``
+  around the object's estimated shift); then, in training, the best of a fixed set of candidate offsets by the GP's
+  upper confidence bound (or, for the ensemble, Thompson sampling: one member drawn per episode). Evaluation takes
+  the best posterior mean (less ``eval_std_penalty`` std; the ensemble's mean). The offset is in actor units
   ([-1, 1] per masked dim), multiplied by the task's offset scale and by the per-step mask multiplier
   (``--arm-offset-window reach`` confines it to the reach and grasp).
 
@@ -338,17 +340,21 @@ class HeldOffsetAgent:
         coef, *_ = np.linalg.lstsq(X, np.stack(self.offsets)[top].astype(np.float64), rcond=None)
         return coef[:-1].T
 
+    def _xy_map(self) -> np.ndarray:
+        """(n_dims, 2) 0/1 map from a ``table_change`` context's (x, y) to the learned offset dims: x moves dim 16,
+        y dim 17, one to one."""
+        out = np.zeros((len(self.dims), len(ARM_XY_DIMS)))
+        for i, d in enumerate(self.dims):
+            if d in ARM_XY_DIMS:
+                out[i, ARM_XY_DIMS.index(d)] = 1.0
+        return out
+
     def _identity_map(self) -> np.ndarray:
-        """(n_dims, 2) shift map of a ``table_change`` context (in the offset's units) in projected context units:
-        the context's x moves dim 16, its y dim 17, one to one."""
+        """The shift map of a ``table_change`` context (in the offset's units) in projected context units."""
         std = self.pca[2]
         if len(std) != len(ARM_XY_DIMS):
             raise ValueError(f"a table_change context has {len(ARM_XY_DIMS)} entries, got {len(std)}")
-        out = np.zeros((len(self.dims), len(std)))
-        for i, d in enumerate(self.dims):
-            if d in ARM_XY_DIMS:
-                out[i, ARM_XY_DIMS.index(d)] = std[ARM_XY_DIMS.index(d)]
-        return out
+        return self._xy_map() * std[None, :]
 
     @torch.no_grad()
     def values(self, context: np.ndarray, offsets: np.ndarray) -> np.ndarray:
@@ -373,13 +379,8 @@ class HeldOffsetAgent:
             if self.config.seed_relative > 0 and self.config.context == "table_change":
                 # around the object's estimated shift: the context less the mean context so far (the contexts'
                 # constant is twice the demonstration's object place; the placements centre on it)
-                seen = np.stack(self.contexts + [context])
-                shift = np.asarray(context) - seen.mean(0)
-                out = u * self.config.seed_relative
-                for i, d in enumerate(self.dims):
-                    if d in ARM_XY_DIMS:
-                        out[i] += shift[ARM_XY_DIMS.index(d)]
-                return np.clip(out, -1.0, 1.0)
+                shift = np.asarray(context) - np.stack(self.contexts + [context]).mean(0)
+                return np.clip(u * self.config.seed_relative + self._xy_map() @ shift, -1.0, 1.0)
             return u
         q = self.values(context, self.candidates)
         if self.config.critic == "gp":  # upper confidence bound in training, the posterior mean in evaluation

@@ -164,7 +164,6 @@ class TaviTrainer:
             raise ValueError(f"steps ({c.steps}) is less than one {c.task} episode "
                              f"({self.task.config.episode_length} env steps): nothing would be trained")
         self.env = TaviEnv(self.task, image_size=c.image_size, render_mode="rgb_array")
-        self.camera = self.env.camera  # calibration: the table_change context back-projects through it
         self.low, self.high = _action_bounds()
         self.mask = self.task.config.offset_mask.astype(np.float64)
         if c.residual_dims is not None:
@@ -262,7 +261,7 @@ class TaviTrainer:
             m = image_change_moments(obs["image"], self.demo_first_image, ho.change_threshold)
             if m[2] <= 0:  # nothing changed
                 return np.full(2, np.nan)
-            xy = self.camera.backproject(m[0], m[1], self.task.config.object_height)
+            xy = self.env.camera.backproject(m[0], m[1], self.task.config.object_height)  # its calibration
             return 2.0 * xy / self.task.config.arm_offset_scale
         return vec[self._context_block]
 
