@@ -197,16 +197,17 @@ def test_camera_backprojection():
         cam.backproject(0.5, 0.5, height=1.0)
 
 
-def test_table_change_context_starts_at_the_identity_shift():
+@pytest.mark.parametrize("kernel", ["shift", "relative"])
+def test_table_change_context_starts_at_the_identity_shift(kernel):
     """A bandit whose payoff is a bump at offset = context - k + c (the context in offset units, as table_change's
-    is, k its value where the object lay in the reference image): the agent's shift map is the identity and 30
-    episodes put its choices on unseen contexts onto the bump."""
+    is, k its value where the object lay in the reference image): the agent's shift map is the identity (learned
+    near it, or fixed there) and 30 episodes put its choices on unseen contexts onto the bump."""
     rng = np.random.default_rng(4)
     mask = np.zeros(23)
     mask[16:18] = 1
     c, k = np.array([-0.3, 0.15]), np.array([3.0, -1.0])
-    agent = HeldOffsetAgent(4, 23, HeldOffsetConfig(context="table_change", seed_episodes=15, candidates=1024),
-                            mask=mask, seed=0)
+    agent = HeldOffsetAgent(4, 23, HeldOffsetConfig(context="table_change", seed_episodes=15, candidates=1024,
+                                                     kernel=kernel), mask=mask, seed=0)
     for _ in range(30):
         ctx = rng.uniform(-0.6, 0.6, 2) + k
         agent.episode_start()
@@ -214,7 +215,7 @@ def test_table_change_context_starts_at_the_identity_shift():
         a = agent.act(None, 0)[16:18]
         agent.end_episode(float(np.exp(-0.5 * ((a - (ctx - k) - c) ** 2).sum() / 0.3 ** 2) + 0.05 * rng.normal()))
     w = agent.critics[0].w.numpy() / agent.pca[2][None, :]  # the shift map in the context's own units
-    np.testing.assert_allclose(w, np.eye(2), atol=0.25)
+    np.testing.assert_allclose(w, np.eye(2), atol=0.25 if kernel == "shift" else 1e-9)
     errs = []
     for _ in range(10):
         ctx = rng.uniform(-0.5, 0.5, 2) + k
@@ -244,11 +245,12 @@ def test_offset_length_scales_stay_within_their_bounds():
         HeldOffsetConfig(min_offset_length_scale=0.5, max_offset_length_scale=0.3)
 
 
-def test_relative_seed_offsets_follow_the_objects_estimated_shift():
+def test_relative_box_confines_seed_and_chosen_offsets_around_the_objects_estimated_shift():
     rng = np.random.default_rng(6)
     mask = np.zeros(23)
     mask[16:18] = 1
-    agent = HeldOffsetAgent(4, 23, HeldOffsetConfig(context="table_change", seed_episodes=50, seed_relative=0.3),
+    agent = HeldOffsetAgent(4, 23, HeldOffsetConfig(context="table_change", seed_episodes=20, relative_box=0.3,
+                                                     kernel="relative", candidates=512),
                             mask=mask, seed=0)
     k = np.array([3.0, -1.0])
     for _ in range(30):
@@ -258,7 +260,8 @@ def test_relative_seed_offsets_follow_the_objects_estimated_shift():
         a = agent.act(None, 0)[16:18]
         shift = ctx - np.mean(agent.contexts + [ctx], 0)
         assert np.all(np.abs(a - shift) <= 0.3 + 1e-9)  # within the half-width around the estimated shift
-        agent.end_episode(0.0)
+        agent.end_episode(float(-np.sum((a - shift - 0.1) ** 2)))
+    assert agent.critics  # the last 10 were chosen by the fitted GP, inside the box too
 
 
 def test_pessimistic_evaluation_prefers_offsets_the_data_support():
@@ -286,3 +289,20 @@ def test_pessimistic_evaluation_prefers_offsets_the_data_support():
     assert std[1] < 0.5 * std[0] and mean[1] < mean[0]
     with pytest.raises(ValueError, match="eval_std_penalty"):
         HeldOffsetConfig(eval_std_penalty=-1.0)
+
+
+def test_relative_kernel_and_box_settings_are_checked():
+    with pytest.raises(ValueError, match="kernel relative needs context table_change"):
+        HeldOffsetConfig(context="image_change", kernel="relative")
+    with pytest.raises(ValueError, match="relative_box"):
+        HeldOffsetConfig(relative_box=-0.1)
+
+
+def test_runs_saved_with_the_former_seed_relative_setting_still_load(image_encoder):
+    d = TrainConfig(task="sponge_flipping", learner="held_offset", image_encoder=image_encoder).to_dict()
+    d["held_offset"].pop("relative_box")
+    d["held_offset"]["seed_relative"] = 0.0  # its default: nothing changes
+    assert TrainConfig.from_dict(d).held_offset.relative_box == 0.0
+    d["held_offset"]["seed_relative"] = 0.6
+    with pytest.raises(ValueError, match="replaced by held_offset.relative_box"):
+        TrainConfig.from_dict(d)

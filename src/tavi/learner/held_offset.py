@@ -16,7 +16,7 @@ episode's OT return. This learner solves that bandit directly:
   offset: where the object lies on the table, plus a constant (its place in the demonstration). A shift of the
   object asks for the same shift of the wrist, so the shift map below starts at, and is pulled towards, the
   identity (x to dim 16, y to dim 17) instead of the best episodes' fit (measured at the evaluation placements:
-  within 5-6 mm of the object's true shift, std 2-3 mm);
+  within 5-6 mm of the object's true shift, std 2-3 mm); with ``kernel="relative"`` it is fixed there;
   ``"features"``: the first frame's image features (the policy input's ``start`` block, else its ``image`` block
   at step 0) projected on their first ``context_dims`` principal components, refitted on the first frames of all
   training episodes so far. That projection is not whitened: the components keep their relative scale.
@@ -26,11 +26,13 @@ episode's OT return. This learner solves that bandit directly:
   *the offset minus a learned linear function of the context*: where the object lies moves the good offset with
   it, and what succeeds relative to that shift is the same everywhere, so ~100 episodes suffice to learn both.
   The shift map is pulled towards a least-squares fit of the best quarter of the episodes' offsets on their
-  contexts (``shift_prior``), or towards the identity for ``table_change``. ``kernel="ard"`` is a plain RBF with
-  one length scale per input.
-* **acting**: the first ``seed_episodes`` offsets are uniform random (over the box, or with ``seed_relative``
-  around the object's estimated shift); then, in training, the best of a fixed set of candidate offsets by the GP's
-  upper confidence bound (or, for the ensemble, Thompson sampling: one member drawn per episode). Evaluation takes
+  contexts (``shift_prior``), or towards the identity for ``table_change``. ``kernel="relative"`` (table_change
+  only) keeps just the second part: an RBF on the offset relative to the object's estimated shift, the same
+  landscape for every placement, which pools all episodes into one low-dimensional fit. ``kernel="ard"`` is a plain
+  RBF with one length scale per input.
+* **acting**: the first ``seed_episodes`` offsets are uniform random (over the box, or with ``relative_box``
+  within that half-width around the object's estimated shift); then, in training, the best of a fixed set of candidate offsets by the GP's
+  upper confidence bound (with ``relative_box``, among those within it; or, for the ensemble, Thompson sampling: one member drawn per episode). Evaluation takes
   the best posterior mean (less ``eval_std_penalty`` std; the ensemble's mean). The offset is in actor units
   ([-1, 1] per masked dim), multiplied by the task's offset scale and by the per-step mask multiplier
   (``--arm-offset-window reach`` confines it to the reach and grasp).
@@ -94,8 +96,9 @@ class HeldOffsetConfig:
     # gp, evaluation: the offset maximising mean - eval_std_penalty * std (0: the posterior mean). Measured on the
     # defaults' 8 seeds (re-evaluated): 0.5 / 1 / 2 gave peg 8.6 / 8.9 / 8.9 and sponge 7.8 / 7.6 / 7.9 (0: 8.0, 8.0)
     eval_std_penalty: float = 0.0
-    # gp: "ard" (one length scale per input) or "shift" (the payoff is a function of the offset minus a learned
-    # linear function of the context, plus a slow dependence on the context)
+    # gp: "ard" (one length scale per input), "shift" (the payoff is a function of the offset minus a learned
+    # linear function of the context, plus a slow dependence on the context) or "relative" (table_change only: a
+    # function of the offset relative to the object's estimated shift alone, the map fixed at the identity)
     kernel: str = "shift"
     # gp: lower bound of the kernel's length scales of the offset dims (actor units; 0.15 = 6 mm on the sponge's
     # wrist, 7.5 mm on the peg's): the sponge's failing stripes are about 5 mm wide. With the image_change context's
@@ -105,6 +108,9 @@ class HeldOffsetConfig:
     # one dim (peg seed 5: 15) leaves that dim's choice to chance; a bound of 1 repaired that seed (3 -> 7/10) and
     # seed 6 (6 -> 10) but broke peg seed 2 (10 -> 5) and sponge seed 1 (9 -> 1): no bound by default
     max_offset_length_scale: float = 20.0
+    # gp, ard and shift: lower bound of the context dims' length scales (standardised context units; at most 20,
+    # the upper bound)
+    min_context_length_scale: float = 0.05
     # gp, shift: weight of |A - A_prior|² added to the negative log marginal likelihood, A_prior = the least-squares
     # map from context to offset of the best-returning quarter of the episodes (context table_change: the identity)
     # (0: A by marginal likelihood alone)
@@ -115,10 +121,11 @@ class HeldOffsetConfig:
     lr: float = 3e-3
     weight_decay: float = 1e-3
     seed_episodes: int = 20  # uniform random offsets before the first fit (10 was measured worse)
-    # table_change: > 0 draws the seed episodes' offsets uniformly within this half-width around the object's
-    # estimated shift instead of over the whole box (0.6, on 8 seeds: peg 8.0, sponge 7.4, against the whole box's
-    # 8.0 and 8.0: off by default)
-    seed_relative: float = 0.0
+    # table_change: > 0 confines the offsets to this half-width (actor units) around the object's estimated shift
+    # (the context less the mean context so far): the seed episodes' uniform draws and the candidates searched.
+    # 0: the whole box. (Seed episodes alone within 0.6, with kernel shift, on 8 seeds: peg 8.0, sponge 7.4, against
+    # the whole box's 8.0 and 8.0)
+    relative_box: float = 0.0
     candidates: int = 4096  # candidate offsets searched for the best (a fixed set, drawn once)
 
     def __post_init__(self):
@@ -128,8 +135,13 @@ class HeldOffsetConfig:
                 raise ValueError(f"held_offset.{f} must be >= 1, got {getattr(self, f)}")
         if self.critic not in ("ensemble", "gp"):
             raise ValueError(f"held_offset.critic must be ensemble or gp, got {self.critic!r}")
-        if self.kernel not in ("ard", "shift"):
-            raise ValueError(f"held_offset.kernel must be ard or shift, got {self.kernel!r}")
+        if self.kernel not in ("ard", "shift", "relative"):
+            raise ValueError(f"held_offset.kernel must be ard, shift or relative, got {self.kernel!r}")
+        if self.kernel == "relative" and self.context != "table_change":
+            raise ValueError("held_offset.kernel relative needs context table_change (the object's shift in offset "
+                             f"units), got context {self.context!r}")
+        if self.relative_box < 0 or self.min_context_length_scale <= 0:
+            raise ValueError("held_offset.relative_box must be >= 0 and held_offset.min_context_length_scale > 0")
         if self.activation not in ("relu", "tanh"):
             raise ValueError(f"held_offset.activation must be relu or tanh, got {self.activation!r}")
         if self.change_moments > 6:
@@ -162,12 +174,14 @@ class _GP:
     ``n_ctx`` columns; offset a: the rest), the distance is |(c - c') / lc|² + |((a - a') - A (c - c')) / la|² with
     the shift map A (n_a, n_ctx) learned too — a payoff that depends on the offset *relative to a linear function
     of the context* (the same correction, moved with the object) gets long length scales along that shift and short
-    ones across it. ``inits``: starting values of A (None: zeros). The offset dims' length scales stay at or above
-    ``min_offset_ls``."""
+    ones across it; ``"relative"``, only the second term, with A fixed at ``inits[0]``. ``inits``: starting values
+    of A (None: zeros). The offset dims' length scales stay within [``min_offset_ls``, ``max_offset_ls``], the
+    context dims' within [``min_context_ls``, 20]."""
 
     def __init__(self, x: np.ndarray, y: np.ndarray, kernel: str = "ard", n_ctx: int = 0, steps: int = 150,
                  lr: float = 0.05, inits: list[np.ndarray | None] | None = None, min_offset_ls: float = 0.05,
-                 prior_mean: np.ndarray | None = None, prior_weight: float = 0.0, max_offset_ls: float = 20.0):
+                 prior_mean: np.ndarray | None = None, prior_weight: float = 0.0, max_offset_ls: float = 20.0,
+                 min_context_ls: float = 0.05):
         self.x = torch.as_tensor(x, dtype=torch.float64)
         y = torch.as_tensor(y, dtype=torch.float64)
         self.kernel, self.n_ctx = kernel, n_ctx
@@ -179,14 +193,16 @@ class _GP:
         for a0 in (inits or [None]):
             log_ls = torch.zeros(d, dtype=torch.float64)  # length scales start at 1 (unit inputs)
             if kernel == "shift":
-                log_ls[:n_ctx] = np.log(3.0)  # the context alone starts nearly ignored
+                log_ls[:n_ctx] = np.log(max(3.0, min(min_context_ls, 20.0)))  # the context alone starts nearly ignored
             log_ls.requires_grad_(True)
             w = torch.zeros((n_a, n_ctx), dtype=torch.float64) if a0 is None \
                 else torch.as_tensor(np.asarray(a0, np.float64).reshape(n_a, n_ctx)).clone()
-            w.requires_grad_(kernel == "shift")
+            w.requires_grad_(kernel == "shift")  # "relative": the map stays at its start
             log_sf = torch.zeros((), dtype=torch.float64, requires_grad=True)
             log_sn = torch.tensor(np.log(0.3), dtype=torch.float64, requires_grad=True)
             params = [log_ls, log_sf, log_sn] + ([w] if kernel == "shift" else [])
+            if kernel == "relative" and a0 is None:
+                raise ValueError("the relative kernel needs its fixed map as inits[0]")
             opt = torch.optim.Adam(params, lr=lr)
             for i in range(steps + 1):
                 K = self._k(self.x, self.x, self._proj(log_ls, w), log_sf) + (torch.exp(2 * log_sn) + 1e-6) * eye
@@ -201,7 +217,7 @@ class _GP:
                 nll.backward()
                 opt.step()
                 with torch.no_grad():
-                    log_ls[:n_ctx].clamp_(np.log(0.05), np.log(20.0))
+                    log_ls[:n_ctx].clamp_(np.log(min(min_context_ls, 20.0)), np.log(20.0))
                     log_ls[n_ctx:].clamp_(np.log(min_offset_ls), np.log(max(max_offset_ls, min_offset_ls)))
                     log_sn.clamp_(np.log(1e-3), np.log(2.0))
             if best is None or float(nll.detach()) < best[0]:  # keep the factorisation of the best start
@@ -215,8 +231,10 @@ class _GP:
             return torch.diag(torch.exp(-log_ls))
         k = self.n_ctx
         inv = torch.exp(-log_ls)
-        top = torch.cat([torch.diag(inv[:k]), torch.zeros((k, d - k), dtype=torch.float64)], 1)
         bottom = torch.cat([-inv[k:, None] * w, torch.diag(inv[k:])], 1)
+        if self.kernel == "relative":  # the offset relative to the map of the context, nothing else
+            return bottom
+        top = torch.cat([torch.diag(inv[:k]), torch.zeros((k, d - k), dtype=torch.float64)], 1)
         return torch.cat([top, bottom], 0)
 
     @staticmethod
@@ -299,7 +317,7 @@ class HeldOffsetAgent:
         yn = ((ret - self.ret_stats[0]) / self.ret_stats[1]).astype(np.float32)
         if c.critic == "gp":
             inits, prior = None, None
-            if c.kernel == "shift" and c.context == "table_change":  # the object's shift is the wrist's
+            if c.kernel in ("shift", "relative") and c.context == "table_change":  # the object's shift is the wrist's
                 prior = self._identity_map()
                 inits = [prior]
             elif c.kernel == "shift":  # from no shift, and from the offsets of the best episodes regressed on context
@@ -307,7 +325,8 @@ class HeldOffsetAgent:
                 inits = [None, prior, self._elite_map(ctx, 0.1)]
             self.critics = [_GP(xn, yn, kernel=c.kernel, n_ctx=ctx.shape[1],
                                 inits=inits, min_offset_ls=c.min_offset_length_scale, prior_mean=prior,
-                                prior_weight=c.shift_prior, max_offset_ls=c.max_offset_length_scale)]
+                                prior_weight=c.shift_prior, max_offset_ls=c.max_offset_length_scale,
+                                min_context_ls=c.min_context_length_scale)]
             return
         x = torch.as_tensor(xn, device=self.device)
         y = torch.as_tensor(yn, device=self.device)[:, None]
@@ -376,19 +395,28 @@ class HeldOffsetAgent:
             if eval_mode:
                 return np.zeros(len(self.dims))
             u = self.rng.uniform(-1, 1, len(self.dims))
-            if self.config.seed_relative > 0 and self.config.context == "table_change":
-                # around the object's estimated shift: the context less the mean context so far (the contexts'
-                # constant is twice the demonstration's object place; the placements centre on it)
-                shift = np.asarray(context) - np.stack(self.contexts + [context]).mean(0)
-                return np.clip(u * self.config.seed_relative + self._xy_map() @ shift, -1.0, 1.0)
+            if self.config.relative_box > 0 and self.config.context == "table_change":
+                return np.clip(u * self.config.relative_box + self._estimated_shift(context), -1.0, 1.0)
             return u
-        q = self.values(context, self.candidates)
+        cand = self.candidates
+        if self.config.relative_box > 0 and self.config.context == "table_change":
+            near = np.all(np.abs(cand - self._estimated_shift(context)) <= self.config.relative_box, 1)
+            if near.any():  # else (a shift beyond the box's reach) the whole box
+                cand = cand[near]
+        q = self.values(context, cand)
         if self.config.critic == "gp":  # upper confidence bound in training, the posterior mean in evaluation
             mean, std = q.mean(0), (q[1] - q[0]) / 2
             v = mean - self.config.eval_std_penalty * std if eval_mode else mean + self.config.ucb_beta * std
         else:
             v = q.mean(0) if eval_mode else q[self.rng.integers(len(q))]
-        return self.candidates[int(np.argmax(v))].astype(np.float64)
+        return cand[int(np.argmax(v))].astype(np.float64)
+
+    def _estimated_shift(self, context: np.ndarray) -> np.ndarray:
+        """(n_dims,) the object's estimated shift from a raw ``table_change`` context, in offset units: the context
+        less the mean context so far (the contexts' constant is twice the demonstration's object place, and the
+        placements centre on it), on the wrist's x and y dims."""
+        shift = np.asarray(context, np.float64) - np.stack(self.contexts + [np.asarray(context)]).mean(0)
+        return self._xy_map() @ shift
 
     # ------------------------------------------------------------------------------------------------ acting
     def episode_start(self) -> None:

@@ -119,6 +119,12 @@ class TrainConfig:
     @classmethod
     def from_dict(cls, d: dict) -> "TrainConfig":
         d = dict(d)
+        ho = dict(d.get("held_offset", {}))
+        if "seed_relative" in ho:  # runs saved before relative_box replaced it (seeds only; off by default)
+            if ho.pop("seed_relative"):
+                raise ValueError("held_offset.seed_relative was replaced by held_offset.relative_box (which confines "
+                                 "the chosen offsets too): set relative_box instead")
+            d["held_offset"] = ho
         for key, sub in (("agent", DrQv2Config), ("held_offset", HeldOffsetConfig)):
             unknown = set(d.get(key, {})) - {f.name for f in fields(sub)}
             if unknown:
