@@ -270,8 +270,8 @@ def test_pessimistic_evaluation_prefers_offsets_the_data_support():
     rng = np.random.default_rng(2)
     mask = np.zeros(23)
     mask[16:18] = 1
-    agent = HeldOffsetAgent(4, 23, HeldOffsetConfig(context="table_change", seed_episodes=5, candidates=2048),
-                            mask=mask, seed=0)
+    agent = HeldOffsetAgent(4, 23, HeldOffsetConfig(context="table_change", seed_episodes=5, candidates=2048,
+                                                     kernel="shift", relative_box=0.0), mask=mask, seed=0)
     offsets = rng.uniform(-1, 1, (12, 2))
     agent.contexts = [c for c in rng.uniform(-0.5, 0.5, (12, 2))]
     agent.offsets = [o.astype(np.float32) for o in offsets]

@@ -98,8 +98,10 @@ class HeldOffsetConfig:
     eval_std_penalty: float = 0.0
     # gp: "ard" (one length scale per input), "shift" (the payoff is a function of the offset minus a learned
     # linear function of the context, plus a slow dependence on the context) or "relative" (table_change only: a
-    # function of the offset relative to the object's estimated shift alone, the map fixed at the identity)
-    kernel: str = "shift"
+    # function of the offset relative to the object's estimated shift alone, the map fixed at the identity).
+    # Measured (with relative_box 0.75, the encoders of seeds 0-7): relative peg 9.4, sponge 8.5 of 10; shift
+    # 8.9, 8.5. "auto" (default): "relative" for the table_change context, else "shift" (set when the config is made)
+    kernel: str = "auto"
     # gp: lower bound of the kernel's length scales of the offset dims (actor units; 0.15 = 6 mm on the sponge's
     # wrist, 7.5 mm on the peg's): the sponge's failing stripes are about 5 mm wide. With the image_change context's
     # learned map 0.3 was better (shorter ones fitted noise); with table_change's identity map, 0.15 was
@@ -123,9 +125,11 @@ class HeldOffsetConfig:
     seed_episodes: int = 20  # uniform random offsets before the first fit (10 was measured worse)
     # table_change: > 0 confines the offsets to this half-width (actor units) around the object's estimated shift
     # (the context less the mean context so far): the seed episodes' uniform draws and the candidates searched.
-    # 0: the whole box. (Seed episodes alone within 0.6, with kernel shift, on 8 seeds: peg 8.0, sponge 7.4, against
-    # the whole box's 8.0 and 8.0)
-    relative_box: float = 0.0
+    # 0: the whole box. 0.75 (3 cm on the sponge's wrist, 3.75 cm on the peg's): the good corrections measured lie
+    # within 2 cm, and beyond the box lie a reward the sponge's encoders score high for a miss (seed 1: a wrist
+    # 4.8 cm off) and a second, narrower success band of the peg's. On 8 seeds (relative kernel): box 0.75 peg 9.4,
+    # sponge 8.5; whole box 9.1, 8.1. (Seed episodes alone within 0.6, kernel shift: peg 8.0, sponge 7.4.)
+    relative_box: float = 0.75
     candidates: int = 4096  # candidate offsets searched for the best (a fixed set, drawn once)
 
     def __post_init__(self):
@@ -135,9 +139,11 @@ class HeldOffsetConfig:
                 raise ValueError(f"held_offset.{f} must be >= 1, got {getattr(self, f)}")
         if self.critic not in ("ensemble", "gp"):
             raise ValueError(f"held_offset.critic must be ensemble or gp, got {self.critic!r}")
+        if self.kernel == "auto":
+            object.__setattr__(self, "kernel", "relative" if self.context == "table_change" else "shift")
         if self.kernel not in ("ard", "shift", "relative"):
-            raise ValueError(f"held_offset.kernel must be ard, shift or relative, got {self.kernel!r}")
-        if self.kernel == "relative" and self.context != "table_change":
+            raise ValueError(f"held_offset.kernel must be auto, ard, shift or relative, got {self.kernel!r}")
+        if self.kernel == "relative" and self.context != "table_change":  # say which setting to change
             raise ValueError("held_offset.kernel relative needs context table_change (the object's shift in offset "
                              f"units), got context {self.context!r}")
         if self.relative_box < 0 or self.min_context_length_scale <= 0:

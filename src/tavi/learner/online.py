@@ -124,6 +124,7 @@ class TrainConfig:
             if ho.pop("seed_relative"):
                 raise ValueError("held_offset.seed_relative was replaced by held_offset.relative_box (which confines "
                                  "the chosen offsets too): set relative_box instead")
+            ho.setdefault("relative_box", 0.0)  # they searched the whole box
             d["held_offset"] = ho
         for key, sub in (("agent", DrQv2Config), ("held_offset", HeldOffsetConfig)):
             unknown = set(d.get(key, {})) - {f.name for f in fields(sub)}
