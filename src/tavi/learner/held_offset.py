@@ -22,17 +22,19 @@ episode's OT return. This learner solves that bandit directly:
   training episodes so far. That projection is not whitened: the components keep their relative scale.
 * **critic** ``Q(context, offset) -> episode return``, refitted on every episode so far after each episode (returns
   standardised): a Gaussian process (``critic="gp"``, default; marginal-likelihood fit) or a bootstrapped ensemble
-  of small MLPs (``"ensemble"``). The GP's kernel (``kernel="shift"``, default) is an RBF on the context and on
+  of small MLPs (``"ensemble"``). The GP's kernel ``kernel="shift"`` (the default with the image_change and features
+  contexts) is an RBF on the context and on
   *the offset minus a learned linear function of the context*: where the object lies moves the good offset with
   it, and what succeeds relative to that shift is the same everywhere, so ~100 episodes suffice to learn both.
   The shift map is pulled towards a least-squares fit of the best quarter of the episodes' offsets on their
   contexts (``shift_prior``), or towards the identity for ``table_change``. ``kernel="relative"`` (table_change
-  only) keeps just the second part: an RBF on the offset relative to the object's estimated shift, the same
-  landscape for every placement, which pools all episodes into one low-dimensional fit. ``kernel="ard"`` is a plain
-  RBF with one length scale per input.
-* **acting**: the first ``seed_episodes`` offsets are uniform random (over the box, or with ``relative_box``
-  within that half-width around the object's estimated shift); then, in training, the best of a fixed set of candidate offsets by the GP's
-  upper confidence bound (with ``relative_box``, among those within it; or, for the ensemble, Thompson sampling: one member drawn per episode). Evaluation takes
+  only, and its default) keeps just the second part, the map fixed at the identity: an RBF on the offset relative
+  to the object's estimated shift, the same landscape for every placement, which pools all episodes into one
+  low-dimensional fit. ``kernel="ard"`` is a plain RBF with one length scale per input.
+* **acting**: the first ``seed_episodes`` offsets are uniform random (over the box, or, with ``relative_box``
+  (table_change; 0.75 by default), within that half-width around the object's estimated shift); then, in
+  training, the best of a fixed set of candidate offsets (with ``relative_box``, those within it) by the GP's
+  upper confidence bound (or, for the ensemble, Thompson sampling: one member drawn per episode). Evaluation takes
   the best posterior mean (less ``eval_std_penalty`` std; the ensemble's mean). The offset is in actor units
   ([-1, 1] per masked dim), multiplied by the task's offset scale and by the per-step mask multiplier
   (``--arm-offset-window reach`` confines it to the reach and grasp).
