@@ -129,8 +129,8 @@ class HeldOffsetConfig:
     # (the context less the mean context so far): the seed episodes' uniform draws and the candidates searched.
     # 0: the whole box. 0.75 (3 cm on the sponge's wrist, 3.75 cm on the peg's): the good corrections measured lie
     # within 2 cm, and beyond the box lie a reward the sponge's encoders score high for a miss (seed 1: a wrist
-    # 4.8 cm off) and a second, narrower success band of the peg's. On 8 seeds (relative kernel): box 0.75 peg 9.4,
-    # sponge 8.5; whole box 9.1, 8.1. (Seed episodes alone within 0.6, kernel shift: peg 8.0, sponge 7.4.)
+    # 4.8 cm off) and a second success band of the peg's. On 8 seeds (relative kernel): box 0.75 peg 9.4, sponge
+    # 8.5; 0.5: 9.1, 7.4; whole box 9.1, 8.1. (Seed episodes alone within 0.6, kernel shift: peg 8.0, sponge 7.4.)
     relative_box: float = 0.75
     candidates: int = 4096  # candidate offsets searched for the best (a fixed set, drawn once)
 
