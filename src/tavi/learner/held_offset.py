@@ -96,7 +96,8 @@ class HeldOffsetConfig:
     critic: str = "gp"
     ucb_beta: float = 1.5
     # gp, evaluation: the offset maximising mean - eval_std_penalty * std (0: the posterior mean). Measured on the
-    # defaults' 8 seeds (re-evaluated): 0.5 / 1 / 2 gave peg 8.6 / 8.9 / 8.9 and sponge 7.8 / 7.6 / 7.9 (0: 8.0, 8.0)
+    # previous defaults' (kernel shift, whole box) 8 seeds, re-evaluated: 0.5 / 1 / 2 gave peg 8.6 / 8.9 / 8.9 and
+    # sponge 7.8 / 7.6 / 7.9 (0: 8.0, 8.0)
     eval_std_penalty: float = 0.0
     # gp: "ard" (one length scale per input), "shift" (the payoff is a function of the offset minus a learned
     # linear function of the context, plus a slow dependence on the context) or "relative" (table_change only: a
@@ -108,9 +109,9 @@ class HeldOffsetConfig:
     # wrist, 7.5 mm on the peg's): the sponge's failing stripes are about 5 mm wide. With the image_change context's
     # learned map 0.3 was better (shorter ones fitted noise); with table_change's identity map, 0.15 was
     min_offset_length_scale: float = 0.15
-    # gp: upper bound of the offset dims' length scales (actor units; the action box is 2 wide). A flat fit along
-    # one dim (peg seed 5: 15) leaves that dim's choice to chance; a bound of 1 repaired that seed (3 -> 7/10) and
-    # seed 6 (6 -> 10) but broke peg seed 2 (10 -> 5) and sponge seed 1 (9 -> 1): no bound by default
+    # gp: upper bound of the offset dims' length scales (actor units; the action box is 2 wide). With kernel shift,
+    # a flat fit along one dim (peg seed 5: 15) leaves that dim's choice to chance; a bound of 1 repaired that seed
+    # (3 -> 7/10) and seed 6 (6 -> 10) but broke peg seed 2 (10 -> 5) and sponge seed 1 (9 -> 1): no bound by default
     max_offset_length_scale: float = 20.0
     # gp, ard and shift: lower bound of the context dims' length scales (standardised context units; at most 20,
     # the upper bound)
@@ -128,8 +129,8 @@ class HeldOffsetConfig:
     # table_change: > 0 confines the offsets to this half-width (actor units) around the object's estimated shift
     # (the context less the mean context so far): the seed episodes' uniform draws and the candidates searched.
     # 0: the whole box. 0.75 (3 cm on the sponge's wrist, 3.75 cm on the peg's): the good corrections measured lie
-    # within 2 cm, and beyond the box lie a reward the sponge's encoders score high for a miss (seed 1: a wrist
-    # 4.8 cm off) and a second success band of the peg's. On 8 seeds (relative kernel): box 0.75 peg 9.4, sponge
+    # within 2 cm, and beyond the box lie a miss that one sponge encoder (seed 1's) rewards like a success (the
+    # wrist 4.8 cm off) and a second success band of the peg's. On 8 seeds (relative kernel): box 0.75 peg 9.4, sponge
     # 8.5; 0.5: 9.1, 7.4; whole box 9.1, 8.1. (Seed episodes alone within 0.6, kernel shift: peg 8.0, sponge 7.4.)
     relative_box: float = 0.75
     candidates: int = 4096  # candidate offsets searched for the best (a fixed set, drawn once)
@@ -198,6 +199,8 @@ class _GP:
         n = len(y)
         eye = torch.eye(n, dtype=torch.float64)
         best = None
+        if kernel == "relative" and not (inits and inits[0] is not None):
+            raise ValueError("the relative kernel needs its fixed map as inits[0]")
         for a0 in (inits or [None]):
             log_ls = torch.zeros(d, dtype=torch.float64)  # length scales start at 1 (unit inputs)
             if kernel == "shift":
@@ -209,8 +212,6 @@ class _GP:
             log_sf = torch.zeros((), dtype=torch.float64, requires_grad=True)
             log_sn = torch.tensor(np.log(0.3), dtype=torch.float64, requires_grad=True)
             params = [log_ls, log_sf, log_sn] + ([w] if kernel == "shift" else [])
-            if kernel == "relative" and a0 is None:
-                raise ValueError("the relative kernel needs its fixed map as inits[0]")
             opt = torch.optim.Adam(params, lr=lr)
             for i in range(steps + 1):
                 K = self._k(self.x, self.x, self._proj(log_ls, w), log_sf) + (torch.exp(2 * log_sn) + 1e-6) * eye
