@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 
 from .data import record_demo, save_demo, write_video
-from .data.atomic import atomic_file
+from .io import atomic_file
 from .envs import TaviEnv
 from .evaluation import OpenLoopPolicy, evaluate
 from .tasks import DEFAULT_TASK

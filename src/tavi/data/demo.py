@@ -55,7 +55,7 @@ from typing import Iterable, Iterator
 import h5py
 import numpy as np
 
-from .atomic import atomic_file
+from ..io import atomic_file
 
 log = logging.getLogger(__name__)
 

@@ -51,7 +51,7 @@ from pathlib import Path
 import h5py
 import numpy as np
 
-from .atomic import atomic_dir, check_dir_target
+from ..io import atomic_dir, check_output_dir
 from .demo import (
     Demo,
     DemoFormatError,
@@ -357,7 +357,7 @@ def import_holodex(path: str | os.PathLike, out: str | os.PathLike, *, task: str
         control_hz: rate of the derived ``actions``.
     """
     path, out = Path(path), Path(out)
-    check_dir_target(out, overwrite)
+    check_output_dir(out, overwrite)
     folders = find_demonstrations(path)
     if task is None:
         task = (folders[0].parent.name if folders[0] != path else path.parent.name) or "unknown"

@@ -88,7 +88,7 @@ def plot_demo(path: str | os.PathLike, out: str | os.PathLike, frames: int = 8) 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from .atomic import atomic_file
+    from ..io import atomic_file
 
     with DemoFile(path) as f:
         t0 = min(float(i.timestamps[0]) for i in f.streams.values() if len(i.timestamps))

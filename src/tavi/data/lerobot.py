@@ -44,7 +44,7 @@ from typing import Sequence
 import numpy as np
 
 from ..robot.allegro import JOINT_NAMES
-from .atomic import atomic_dir, check_dir_target
+from ..io import atomic_dir, check_output_dir
 from .demo import DemoFormatError
 from .preprocess import ALIGNED_FORMAT, AlignedDemo, PreprocessConfig, align_file, load_aligned
 from .demo import iter_demo_paths
@@ -218,7 +218,7 @@ def export_lerobot(source: str | os.PathLike | Sequence[AlignedDemo], out: str |
     with ``config``), or a list of :class:`AlignedDemo`. ``task`` overrides the task text of every episode.
     """
     pa, pq = _pa()
-    check_dir_target(out, overwrite)
+    check_output_dir(out, overwrite)
     demos, cfg = _gather(source, config)
     if not demos:
         raise ValueError(f"{source}: nothing to export")

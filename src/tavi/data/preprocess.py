@@ -52,7 +52,7 @@ import h5py
 import numpy as np
 
 from ..robot.allegro import fingertip_positions
-from .atomic import atomic_file
+from ..io import atomic_file
 from .demo import Demo, DemoFile, DemoFormatError, iter_demo_paths, plain
 
 log = logging.getLogger(__name__)

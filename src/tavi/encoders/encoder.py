@@ -16,7 +16,7 @@ import torch
 from torch import nn
 
 from .._device import pick_device
-from ..data.atomic import atomic_file
+from ..io import atomic_file
 from .nets import PadStackCNN, RawMLP, SmallCNN, TactileImageCNN
 from .resnet import IMAGENET_MEAN, IMAGENET_STD, ResNet18
 from .tactile import REPR_SHAPES, tactile_representation

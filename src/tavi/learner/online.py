@@ -27,7 +27,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from ..data.atomic import atomic_file
+from ..io import atomic_file
 from ..envs import TaviEnv
 from ..envs.dexterous_env import _action_bounds
 from ..evaluation import ExpertPolicy, run_episode

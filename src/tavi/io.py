@@ -1,0 +1,111 @@
+"""Output paths: checks made before any work starts, and atomic writes.
+
+Every command checks its output targets first (:func:`check_output_file`, :func:`check_output_dir`), so that a
+wrong ``--out`` fails in a second with a one-line error instead of after the work. Outputs are then built under a
+temporary name next to their destination and renamed (:func:`atomic_file`, :func:`atomic_dir`): a command that
+fails part-way (bad input, full disk, Ctrl-C, kill) leaves neither a partial output nor, but for a kill, its
+temporary; temporaries are dot-files named ``.<name>.*.tmp``, which no reader takes for an output.
+
+:class:`InputError` is bad input (the command line exits 2); any other exception is a failure of the work (exit 1).
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import tempfile
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Iterator
+
+
+class InputError(ValueError):
+    """Bad input from the user: a file, field or setting that is not what was expected (exit code 2)."""
+
+
+def _check_creatable(path: Path) -> None:
+    """``path`` (absent) can be created: its nearest existing ancestor is a writable directory."""
+    parent = path.parent
+    while not parent.exists():
+        if parent == parent.parent:
+            break
+        parent = parent.parent
+    if parent.exists() and not parent.is_dir():
+        raise InputError(f"{path}: cannot be created, {parent} is a file, not a directory")
+    if not os.access(parent, os.W_OK | os.X_OK):
+        raise InputError(f"{path}: cannot be created, {parent} is not writable")
+
+
+def check_output_file(path: str | os.PathLike, overwrite: bool = False, flag: str = "--overwrite") -> Path:
+    """Check before the work that ``path`` can be written as a file: not a directory, under a writable directory,
+    and, unless ``overwrite``, not an existing file (the error names ``flag``, the option that allows it)."""
+    path = Path(path)
+    if path.is_dir():
+        raise InputError(f"{path}: output is a directory, expected a file path")
+    if path.exists():
+        if not overwrite:
+            raise InputError(f"{path}: output file exists (use {flag} to replace it)")
+        if not os.access(path, os.W_OK) or not os.access(path.parent, os.W_OK | os.X_OK):
+            raise InputError(f"{path}: output file is not writable")
+        return path
+    _check_creatable(path)
+    return path
+
+
+def check_output_dir(path: str | os.PathLike, overwrite: bool = False, existing_ok: bool = False,
+                     flag: str = "--overwrite") -> Path:
+    """Check before the work that ``path`` can be (or be filled as) an output directory: not a file, under a
+    writable directory; an existing non-empty directory only with ``overwrite`` or ``existing_ok`` (a command that
+    adds to a directory, e.g. a resumed run)."""
+    path = Path(path)
+    if path.exists():
+        if not path.is_dir():
+            raise InputError(f"{path}: output exists and is not a directory")
+        if not os.access(path, os.W_OK | os.X_OK):
+            raise InputError(f"{path}: output directory is not writable")
+        if any(path.iterdir()) and not (overwrite or existing_ok):
+            raise InputError(f"{path}: output directory exists and is not empty (use {flag} to replace it)")
+        return path
+    _check_creatable(path)
+    return path
+
+
+@contextmanager
+def atomic_file(path: str | os.PathLike, suffix: str = ".tmp") -> Iterator[Path]:
+    """Yield a temporary path in ``path``'s directory; on success rename it to ``path``, on error delete it."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=suffix, dir=path.parent)
+    os.close(fd)
+    tmp_path = Path(tmp)
+    try:
+        yield tmp_path
+        os.replace(tmp_path, path)
+    except BaseException:
+        tmp_path.unlink(missing_ok=True)
+        raise
+
+
+@contextmanager
+def atomic_dir(path: str | os.PathLike, overwrite: bool = False) -> Iterator[Path]:
+    """Yield a temporary directory beside ``path``; on success it replaces ``path``, on error it is removed.
+
+    An existing non-empty ``path`` is refused unless ``overwrite``; it is then swapped out and deleted only after the
+    new directory is in place.
+    """
+    path = check_output_dir(path, overwrite)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent))
+    try:
+        yield tmp
+        old = None
+        if path.exists():
+            old = Path(tempfile.mkdtemp(prefix=f".{path.name}.", suffix=".old", dir=path.parent))
+            os.rmdir(old)
+            os.replace(path, old)
+        os.replace(tmp, path)
+        if old is not None:
+            shutil.rmtree(old, ignore_errors=True)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
