@@ -520,9 +520,18 @@ SETTINGS = [
 @pytest.mark.parametrize("argv,option,value", SETTINGS, ids=[f"{' '.join(a[:2])} {o} {v}" for a, o, v in SETTINGS])
 def test_bad_setting_is_an_argparse_error(argv, option, value, capsys, monkeypatch):
     import tavi.cli
+    import tavi.encoders.cli as enc_cli
+
+    def ran(*a, **k):
+        raise AssertionError("the command ran")
 
     for name in ("cmd_demo", "cmd_eval", "cmd_bench"):  # the work never starts: parsing fails
-        monkeypatch.setattr(tavi.cli, name, lambda args: pytest.fail("the command ran"))
+        monkeypatch.setattr(tavi.cli, name, ran)
+    for name in ("train_command", "eval_command", "tactile_eval_command"):
+        monkeypatch.setattr(enc_cli, name, ran)
+    import tavi.bench.encoders as bench_enc
+
+    monkeypatch.setattr(bench_enc, "bench_encode", ran)
     rc, out, err = run_cli(argv + [option, value], capsys)
     assert_one_line_error(rc, err, 2, option, value)
 

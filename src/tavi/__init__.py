@@ -9,4 +9,26 @@ The package is laid out along the paper's pipeline:
 - :mod:`tavi.evaluation` policies run at fixed or random placements, success rates, videos.
 """
 
-__version__ = "0.1.0"
+from importlib.metadata import PackageNotFoundError, version as _version
+
+try:
+    __version__ = _version("tavi-dexterity")
+except PackageNotFoundError:  # running from a source tree that is not installed
+    __version__ = "0.1.0"
+
+#: Gymnasium ids of the paper's tasks (``gymnasium.make("tavi/PegInsertion-v0")`` after ``import tavi``).
+ENV_IDS = {"sponge_flipping": "tavi/SpongeFlipping-v0", "peg_insertion": "tavi/PegInsertion-v0"}
+
+
+def _register_envs() -> None:
+    """Register the ids by entry-point string: nothing heavy (MuJoCo, torch) is imported until ``make``."""
+    try:
+        import gymnasium as gym
+    except ImportError:  # pragma: no cover - gymnasium is a dependency
+        return
+    for task, env_id in ENV_IDS.items():
+        if env_id not in gym.registry:
+            gym.register(id=env_id, entry_point="tavi.envs.dexterous_env:TaviEnv", kwargs={"task": task})
+
+
+_register_envs()

@@ -20,10 +20,13 @@ def _add_task(p: argparse.ArgumentParser) -> None:
 def cmd_demo(args) -> int:
     from .data import record_demo, save_demo, write_video
     from .envs import TaviEnv
+    from .io import check_output_dir, check_output_file
 
+    out = check_output_dir(args.out, overwrite=args.overwrite)
+    for name in ("demo.h5",) + (("demo.mp4",) if args.video else ()):
+        check_output_file(out / name, overwrite=args.overwrite)
     env = TaviEnv(args.task, image_size=args.image_size, render_mode="rgb_array" if args.video else None)
-    demo, frames = record_demo(env, seed=args.seed, video=args.video)
-    out = Path(args.out)
+    demo, frames = record_demo(env, seed=args.seed, video=args.video, progress=not args.no_progress)
     path = save_demo(demo, out / "demo.h5")
     summary = {"task": args.task, "path": str(path), "steps": len(demo), "success": demo.metadata["success"],
                "placement": demo.metadata["placement"]}
@@ -37,8 +40,19 @@ def cmd_demo(args) -> int:
 def cmd_eval(args) -> int:
     from .envs import TaviEnv
     from .evaluation import ExpertPolicy, OpenLoopPolicy, evaluate
+    from .io import InputError, check_output_dir, check_output_file
     from .pipeline import demo_actions, write_json
 
+    # every output is checked before the evaluation runs
+    if args.out:
+        check_output_file(args.out, overwrite=args.overwrite)
+    n_video = args.videos if args.video_dir else 0
+    if args.video_dir:
+        video_dir = check_output_dir(args.video_dir, overwrite=args.overwrite)
+        for i in range(n_video):
+            check_output_file(video_dir / f"episode_{i:02d}.mp4", overwrite=args.overwrite)
+    if args.demo and args.policy != "openloop":
+        raise InputError(f"--demo {args.demo}: only used with --policy openloop, not {args.policy!r}")
     if args.policy == "expert":
         env = TaviEnv(args.task, render_image=False, render_mode="rgb_array" if args.video_dir else None)
         policy = ExpertPolicy(env.task)
@@ -48,7 +62,7 @@ def cmd_eval(args) -> int:
 
             demo = load_demo(args.demo)
             if demo.task != args.task:
-                raise SystemExit(f"error: {args.demo} is a demonstration of {demo.task!r}, not {args.task!r}")
+                raise InputError(f"{args.demo}: a demonstration of {demo.task!r}, not of --task {args.task!r}")
             actions = demo.actions
         else:
             actions = demo_actions(args.task, seed=args.seed)
@@ -58,15 +72,14 @@ def cmd_eval(args) -> int:
         from .learner.policy import ResidualPolicy
 
         if not Path(args.policy).is_dir():
-            raise SystemExit(f"error: unknown policy {args.policy!r}; use 'expert', 'openloop' or a run directory")
+            raise InputError(f"--policy {args.policy}: not 'expert', 'openloop' or a training run directory")
         policy = ResidualPolicy(args.policy)
         if policy.task != args.task:
-            raise SystemExit(f"error: {args.policy} was trained on {policy.task!r}, not {args.task!r}")
+            raise InputError(f"{args.policy}: trained on {policy.task!r}, not on --task {args.task!r}")
         env = TaviEnv(args.task, image_size=policy.config.image_size,
                       render_mode="rgb_array" if args.video_dir else None)
-    n_video = args.videos if args.video_dir else 0
     res, episodes = evaluate(env, policy, placements=args.placements, seed=args.seed, episodes=args.episodes,
-                             video_episodes=n_video)
+                             video_episodes=n_video, progress=not args.no_progress)
     out = res.to_dict()
     if args.video_dir:
         from .data import write_video
@@ -207,17 +220,42 @@ def cmd_bench(args) -> int:
     return 0
 
 
+class _Parser(argparse.ArgumentParser):
+    """An argparse parser whose errors are one line, ``error: tavi demo: argument --seed: ...`` (exit 2)."""
+
+    def error(self, message: str):
+        self.exit(2, f"error: {self.prog}: {message} (see {self.prog} --help)\n")
+
+
+def _add_verbose_everywhere(parser: argparse.ArgumentParser) -> None:
+    """``-v/--verbose`` after any subcommand as well as before it (``default=SUPPRESS``: a subcommand without the
+    flag leaves the top-level value alone)."""
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            for child in action.choices.values():
+                if not any("--verbose" in a.option_strings for a in child._actions):
+                    child.add_argument("-v", "--verbose", action="store_true", default=argparse.SUPPRESS,
+                                       help="log progress at INFO level (also accepted before the command)")
+                _add_verbose_everywhere(child)
+
+
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="tavi", description="TAVI: tactile dexterity from visual incentives")
+    from . import __version__
+    from . import argtypes as at
+
+    p = _Parser(prog="tavi", description="TAVI: tactile dexterity from visual incentives")
     p.add_argument("-v", "--verbose", action="store_true", help="log progress at INFO level")
+    p.add_argument("--version", action="version", version=f"tavi {__version__}")
     sub = p.add_subparsers(dest="command", required=True)
 
     d = sub.add_parser("demo", help="record the expert demonstration of a task in simulation")
     _add_task(d)
-    d.add_argument("--out", required=True, help="output directory (demo.h5, demo.mp4)")
-    d.add_argument("--seed", type=int, default=0)
-    d.add_argument("--image-size", type=int, default=84)
+    d.add_argument("--out", required=True, help="output directory (writes demo.h5 and demo.mp4 into it)")
+    d.add_argument("--overwrite", action="store_true", help="replace demo.h5/demo.mp4 in a non-empty --out")
+    d.add_argument("--seed", type=at.seed, default=0, help="episode seed (default: %(default)s)")
+    d.add_argument("--image-size", type=at.pixels, default=84, help="camera image side, px (default: %(default)s)")
     d.add_argument("--video", action=argparse.BooleanOptionalAction, default=True, help="also write demo.mp4")
+    d.add_argument("--no-progress", action="store_true", help="no progress bar")
     d.add_argument("--json", action="store_true", help="print the summary on one line")
     d.set_defaults(func=cmd_demo)
 
@@ -226,11 +264,14 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--policy", required=True, help="openloop | expert | a training run directory")
     e.add_argument("--demo", help="demo.h5 to replay (openloop; default: record the nominal expert demo)")
     e.add_argument("--placements", choices=("eval", "random"), default="eval")
-    e.add_argument("--seed", type=int, default=0)
-    e.add_argument("--episodes", type=int, default=10, help="number of random placements")
-    e.add_argument("--video-dir", help="write mp4s of the first episodes here")
-    e.add_argument("--videos", type=int, default=2, help="how many episodes get a video")
-    e.add_argument("--out", help="also write the JSON result to this file")
+    e.add_argument("--seed", type=at.seed, default=0, help="episode seed (default: %(default)s)")
+    e.add_argument("--episodes", type=at.count, default=10,
+                   help="number of random placements (default: %(default)s)")
+    e.add_argument("--video-dir", help="write mp4s of the first episodes here (default: no videos)")
+    e.add_argument("--videos", type=at.count0, default=2, help="how many episodes get a video (default: %(default)s)")
+    e.add_argument("--out", help="also write the JSON result to this file (default: print only)")
+    e.add_argument("--overwrite", action="store_true", help="replace an existing --out file or --video-dir videos")
+    e.add_argument("--no-progress", action="store_true", help="no progress bar")
     e.add_argument("--json", action="store_true", help="print one JSON object")
     e.set_defaults(func=cmd_eval)
 
@@ -263,15 +304,16 @@ def build_parser() -> argparse.ArgumentParser:
     _add_learner_args(r)
     r.set_defaults(func=cmd_run)
 
-    b = sub.add_parser("bench", help="benchmarks")
+    b = sub.add_parser("bench", help="benchmarks (no progress bars: they would perturb the timings)")
     b.add_argument("what", choices=("sim", "preprocess", "learner"))
     _add_task(b)
-    b.add_argument("--episodes", type=int, default=3)
-    b.add_argument("--image-size", type=int, default=84)
-    b.add_argument("--duration", type=float, default=120.0, help="preprocess: recording length, s")
+    b.add_argument("--episodes", type=at.count, default=3, help="sim: expert episodes (default: %(default)s)")
+    b.add_argument("--image-size", type=at.pixels, default=84, help="camera image side, px (default: %(default)s)")
+    b.add_argument("--duration", type=at.positive, default=120.0,
+                   help="preprocess: recording length, s (default: %(default)s)")
     b.add_argument("--env", default="Pendulum-v1", help="learner: a Gymnasium env with Box spaces")
-    b.add_argument("--steps", type=int, default=20_000, help="learner: env steps")
-    b.add_argument("--seed", type=int, default=0)
+    b.add_argument("--steps", type=at.count, default=20_000, help="learner: env steps (default: %(default)s)")
+    b.add_argument("--seed", type=at.seed, default=0, help="learner: seed (default: %(default)s)")
     b.add_argument("--json", action="store_true")
     b.set_defaults(func=cmd_bench)
 
@@ -282,17 +324,33 @@ def build_parser() -> argparse.ArgumentParser:
     from .encoders.cli import add_encoder_commands
 
     add_encoder_commands(sub)
+    _add_verbose_everywhere(p)
     return p
 
 
+def _one_line(e: BaseException) -> str:
+    """The message of ``e`` on one line: the first of several problems (with their count), or the first line."""
+    problems = getattr(e, "problems", None)
+    if problems and len(problems) > 1:
+        return f"{problems[0]} (and {len(problems) - 1} more problems: `tavi data validate` lists them all)"
+    text = str(e).strip()
+    return text.splitlines()[0] if text else type(e).__name__
+
+
 def main(argv: list[str] | None = None) -> int:
+    """``tavi ARGV``; returns the exit code: 0, 2 for bad input (``ValueError`` such as
+    :class:`tavi.io.InputError`, and argparse's errors), 1 for a failure of the work, 130 for Ctrl-C. Each error is
+    one line on stderr; ``-v`` adds the traceback of a failure of the work."""
     args = build_parser().parse_args(argv)
     logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING,
                         format="%(asctime)s %(name)s %(levelname)s %(message)s")
     try:
         return args.func(args)
     except ValueError as e:  # bad input (InputError and the checks' ValueErrors): a clear message, not a traceback
-        print(f"error: {e}", file=sys.stderr)
+        print(f"error: {_one_line(e)}", file=sys.stderr)
+        return 2
+    except FileNotFoundError as e:  # a named input that is not there
+        print(f"error: {_one_line(e)}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
@@ -300,7 +358,7 @@ def main(argv: list[str] | None = None) -> int:
     except Exception as e:  # a failure of the work: one line, the traceback only with -v
         if args.verbose:
             raise
-        print(f"error: {type(e).__name__}: {e}", file=sys.stderr)
+        print(f"error: {type(e).__name__}: {_one_line(e)}", file=sys.stderr)
         return 1
 
 

@@ -23,6 +23,24 @@ class InputError(ValueError):
     """Bad input from the user: a file, field or setting that is not what was expected (exit code 2)."""
 
 
+def is_temporary(path: str | os.PathLike) -> bool:
+    """Whether ``path`` is one of this module's temporaries (``.NAME.*.tmp`` / ``.NAME.*.old``), which a kill -9
+    can leave behind: readers, directory scans and output checks skip them."""
+    name = Path(path).name
+    return name.startswith(".") and (name.endswith((".tmp", ".old")) or ".tmp." in name)
+
+
+def _probe_writable(directory: Path, path: Path) -> None:
+    """Create and delete a temporary in ``directory``: the one test of writability that also holds for root, for
+    read-only mounts and for pseudo file systems (``os.access`` says yes to all three)."""
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=".tavi-write-check.", suffix=".tmp", dir=directory)
+    except OSError as e:
+        raise InputError(f"{path}: cannot be written, {directory} is not writable ({e.strerror})") from None
+    os.close(fd)
+    os.unlink(tmp)
+
+
 def _check_creatable(path: Path) -> None:
     """``path`` (absent) can be created: its nearest existing ancestor is a writable directory."""
     parent = path.parent
@@ -34,6 +52,22 @@ def _check_creatable(path: Path) -> None:
         raise InputError(f"{path}: cannot be created, {parent} is a file, not a directory")
     if not os.access(parent, os.W_OK | os.X_OK):
         raise InputError(f"{path}: cannot be created, {parent} is not writable")
+    _probe_writable(parent, path)
+
+
+def check_not_input(out: str | os.PathLike, inputs, what: str = "output") -> None:
+    """Refuse an output that is one of ``inputs``, lies inside an input directory, or (a directory output that
+    would be replaced) contains an input: writing it would destroy what it is made from."""
+    out = Path(os.path.abspath(out))
+    for item in inputs:
+        src = Path(os.path.abspath(item))
+        same = out == src or (out.exists() and src.exists() and os.path.samefile(out, src))
+        if same:
+            raise InputError(f"{out}: {what} is the input {item}; choose another --out")
+        if src.is_dir() and out.is_relative_to(src):
+            raise InputError(f"{out}: {what} lies inside the input directory {item}; choose another --out")
+        if src.is_relative_to(out):
+            raise InputError(f"{out}: {what} contains the input {item}; choose another --out")
 
 
 def check_output_file(path: str | os.PathLike, overwrite: bool = False, flag: str = "--overwrite") -> Path:
@@ -47,6 +81,7 @@ def check_output_file(path: str | os.PathLike, overwrite: bool = False, flag: st
             raise InputError(f"{path}: output file exists (use {flag} to replace it)")
         if not os.access(path, os.W_OK) or not os.access(path.parent, os.W_OK | os.X_OK):
             raise InputError(f"{path}: output file is not writable")
+        _probe_writable(path.parent, path)
         return path
     _check_creatable(path)
     return path
@@ -56,14 +91,16 @@ def check_output_dir(path: str | os.PathLike, overwrite: bool = False, existing_
                      flag: str = "--overwrite") -> Path:
     """Check before the work that ``path`` can be (or be filled as) an output directory: not a file, under a
     writable directory; an existing non-empty directory only with ``overwrite`` or ``existing_ok`` (a command that
-    adds to a directory, e.g. a resumed run)."""
+    adds to a directory, e.g. a resumed run). Temporaries left by a killed run (:func:`is_temporary`) do not
+    count."""
     path = Path(path)
     if path.exists():
         if not path.is_dir():
             raise InputError(f"{path}: output exists and is not a directory")
         if not os.access(path, os.W_OK | os.X_OK):
             raise InputError(f"{path}: output directory is not writable")
-        if any(path.iterdir()) and not (overwrite or existing_ok):
+        _probe_writable(path, path)
+        if any(not is_temporary(p) for p in path.iterdir()) and not (overwrite or existing_ok):
             raise InputError(f"{path}: output directory exists and is not empty (use {flag} to replace it)")
         return path
     _check_creatable(path)
@@ -72,9 +109,13 @@ def check_output_dir(path: str | os.PathLike, overwrite: bool = False, existing_
 
 @contextmanager
 def atomic_file(path: str | os.PathLike, suffix: str = ".tmp") -> Iterator[Path]:
-    """Yield a temporary path in ``path``'s directory; on success rename it to ``path``, on error delete it."""
+    """Yield a temporary path in ``path``'s directory; on success rename it to ``path``, on error delete it.
+
+    ``suffix`` is the extension writers that go by the name need (``".png"``): the temporary is then
+    ``.NAME.XXXX.tmp.png``."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
+    suffix = suffix if suffix == ".tmp" else f".tmp{suffix}"
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=suffix, dir=path.parent)
     os.close(fd)
     tmp_path = Path(tmp)

@@ -51,7 +51,7 @@ from pathlib import Path
 import h5py
 import numpy as np
 
-from ..io import atomic_dir, check_output_dir
+from ..io import atomic_dir, check_not_input, check_output_dir
 from .demo import (
     Demo,
     DemoFormatError,
@@ -346,7 +346,7 @@ def _write_demo(rec: HolodexRecording, path: Path, task: str, control_hz: float,
 
 def import_holodex(path: str | os.PathLike, out: str | os.PathLike, *, task: str | None = None,
                    camera: int | None = None, image_size: int | None = None, swap_rb: bool = False,
-                   control_hz: float = 10.0, overwrite: bool = False) -> dict:
+                   control_hz: float = 10.0, overwrite: bool = False, progress: bool = False) -> dict:
     """Import Holo-Dex demonstrations under ``path`` into ``out/<demonstration>.h5``, all or nothing.
 
     Args:
@@ -355,8 +355,13 @@ def import_holodex(path: str | os.PathLike, out: str | os.PathLike, *, task: str
         image_size: if set, centre-crop frames to a square and resize to this side (pixels).
         swap_rb: swap the red and blue channels (for recordings written with swapped channels).
         control_hz: rate of the derived ``actions``.
+        overwrite: replace a non-empty ``out`` (never the recordings themselves: ``out`` may not contain them).
+        progress: a bar of the demonstrations on stderr.
     """
+    from tqdm.auto import tqdm
+
     path, out = Path(path), Path(out)
+    check_not_input(out, [path], "output directory")
     check_output_dir(out, overwrite)
     folders = find_demonstrations(path)
     if task is None:
@@ -371,7 +376,7 @@ def import_holodex(path: str | os.PathLike, out: str | os.PathLike, *, task: str
         raise DemoFormatError.from_problems(problems)
     summary = {"out": str(out), "task": task, "demos": {}}
     with atomic_dir(out, overwrite) as tmp:
-        for rec in recordings:
+        for rec in tqdm(recordings, desc="import", unit="demo", disable=not progress):
             info = _write_demo(rec, tmp / f"{rec.folder.name}.h5", task, control_hz, image_size, swap_rb)
             summary["demos"][rec.folder.name] = {
                 **info, **{name: len(s) for name, s in rec.streams.items()},

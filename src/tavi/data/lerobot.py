@@ -44,7 +44,7 @@ from typing import Sequence
 import numpy as np
 
 from ..robot.allegro import JOINT_NAMES
-from ..io import atomic_dir, check_output_dir
+from ..io import atomic_dir, check_not_input, check_output_dir
 from .demo import DemoFormatError
 from .preprocess import ALIGNED_FORMAT, AlignedDemo, PreprocessConfig, align_file, load_aligned
 from .demo import iter_demo_paths
@@ -189,8 +189,21 @@ def _write_video(frames: np.ndarray, path: Path, fps: int) -> None:
             wr.append_data(np.ascontiguousarray(f, dtype=np.uint8))
 
 
-def _gather(source, config: PreprocessConfig | None) -> tuple[list[AlignedDemo], dict]:
+def _finite(demos: Sequence[AlignedDemo], where: str) -> None:
+    """Refuse NaN/inf in the exported arrays (images are uint8): LeRobot's stats and any learner would take
+    them silently."""
+    from .validate import value_problems
+
+    problems = [p for d in demos for p in value_problems(d, f"{where}: demos/{d.name}")]
+    if problems:
+        raise DemoFormatError.from_problems(problems)
+
+
+def _gather(source, config: PreprocessConfig | None, progress: bool = False) -> tuple[list[AlignedDemo], dict]:
+    from tqdm.auto import tqdm
+
     if isinstance(source, (list, tuple)) and source and isinstance(source[0], AlignedDemo):
+        _finite(source, "<demos>")
         return list(source), asdict(config or PreprocessConfig())
     path = Path(source)
     if path.is_file():
@@ -203,23 +216,35 @@ def _gather(source, config: PreprocessConfig | None) -> tuple[list[AlignedDemo],
         except OSError:
             fmt = None
         if fmt == ALIGNED_FORMAT:
-            return load_aligned(path), cfg
+            from .validate import stored_state_problems
+
+            demos = load_aligned(path)
+            problems = stored_state_problems(path)
+            if problems:
+                raise DemoFormatError.from_problems(problems)
+            _finite(demos, str(path))
+            return demos, cfg
     config = config or PreprocessConfig()
     paths = list(iter_demo_paths(path))
-    return [align_file(p, config) for p in paths], asdict(config)
+    return [align_file(p, config) for p in tqdm(paths, desc="preprocess", unit="demo", disable=not progress)], \
+        asdict(config)
 
 
 def export_lerobot(source: str | os.PathLike | Sequence[AlignedDemo], out: str | os.PathLike, *,
                    config: PreprocessConfig | None = None, task: str | None = None,
-                   robot_type: str | None = None, overwrite: bool = False) -> dict:
+                   robot_type: str | None = None, overwrite: bool = False, progress: bool = False) -> dict:
     """Export to a LeRobot v3.0 dataset directory ``out`` (atomically).
 
     ``source``: a ``tavi-aligned`` file (exported as is), a demonstration file or directory (preprocessed first
     with ``config``), or a list of :class:`AlignedDemo`. ``task`` overrides the task text of every episode.
+    ``out`` is checked first: a non-empty directory needs ``overwrite``, and it may not be, contain or lie in
+    ``source``. NaN or infinite values are refused. ``progress``: a bar of the demonstrations preprocessed.
     """
     pa, pq = _pa()
+    if isinstance(source, (str, os.PathLike)):
+        check_not_input(out, [source], "output directory")
     check_output_dir(out, overwrite)
-    demos, cfg = _gather(source, config)
+    demos, cfg = _gather(source, config, progress)
     if not demos:
         raise ValueError(f"{source}: nothing to export")
     rate = float(cfg.get("rate_hz", 10.0))
@@ -422,13 +447,28 @@ def read_lerobot(path: str | os.PathLike, decode_video: bool = True) -> list[Ali
     return out
 
 
+#: AlignedDemo attribute -> the LeRobot column it is read from (for naming the column in a problem).
+_COLUMN_OF = {"state": "observation.state", "hand_joints": "observation.state", "arm_pose": "observation.state",
+              "tactile": "observation.tactile", "fingertips": "observation.fingertips",
+              "timestamps": "observation.source_time", "action": "action"}
+
+
 def lerobot_problems(path: str | os.PathLike) -> list[str]:
-    """Problems reading a LeRobot export (empty list = it reads back)."""
+    """Problems reading a LeRobot export (empty list = it reads back with finite values)."""
     try:
-        read_lerobot(path)
+        demos = read_lerobot(path)
     except (DemoFormatError, ValueError) as e:
         return getattr(e, "problems", [str(e)])
-    return []
+    data_file = Path(path) / DATA_PATH.format(chunk_index=0, file_index=0)
+    out = []
+    for e, d in enumerate(demos):
+        for attr in ("state", "tactile", "fingertips", "timestamps", "action"):
+            v = np.asarray(getattr(d, attr))
+            bad = ~np.isfinite(v.reshape(len(v), -1)).all(axis=1)
+            if bad.any():
+                out.append(f"{data_file}: column {_COLUMN_OF[attr]!r} contains NaN or infinite values (episode {e}, "
+                           f"{int(bad.sum())} frames, first at frame {int(np.flatnonzero(bad)[0])})")
+    return out
 
 
 def is_lerobot(path: str | os.PathLike) -> bool:

@@ -52,7 +52,7 @@ import h5py
 import numpy as np
 
 from ..robot.allegro import fingertip_positions
-from ..io import atomic_file
+from ..io import atomic_file, check_not_input, check_output_file
 from .demo import Demo, DemoFile, DemoFormatError, iter_demo_paths, plain
 
 log = logging.getLogger(__name__)
@@ -420,24 +420,29 @@ def load_aligned(path: str | os.PathLike) -> list[AlignedDemo]:
 
 
 def preprocess(path: str | os.PathLike | Sequence[str | os.PathLike], out: str | os.PathLike,
-               config: PreprocessConfig | None = None) -> dict:
+               config: PreprocessConfig | None = None, overwrite: bool = False, progress: bool = False) -> dict:
     """Preprocess a demonstration file, a directory of them, or a list of files, into one aligned file ``out``.
 
-    Every input is checked first; nothing is written unless all succeed. Returns a summary with ``kept_per_demo``
-    (kept steps per demonstration name), ``grid_per_demo`` (10 Hz samples before dropping) and the config.
+    ``out`` is checked first (an existing file needs ``overwrite``; an input is never overwritten), then every
+    input; nothing is written unless all succeed. ``progress`` shows a bar of the demonstrations on stderr.
+    Returns a summary with ``kept_per_demo`` (kept steps per demonstration name), ``grid_per_demo`` (10 Hz
+    samples before dropping) and the config.
     """
+    from tqdm.auto import tqdm
+
     config = config or PreprocessConfig()
     config.validate()
     t0 = time.perf_counter()
-    if isinstance(path, (str, os.PathLike)):
-        paths = list(iter_demo_paths(path))
-    else:
-        paths = [p for item in path for p in iter_demo_paths(item)]
+    items = [path] if isinstance(path, (str, os.PathLike)) else list(path)
+    paths = [p for item in items for p in iter_demo_paths(item)]
+    check_not_input(out, paths, "output")
+    check_output_file(out, overwrite)
     names: list[str] = []
     for p in paths:
         stem = Path(p).stem
         names.append(stem if stem not in names else f"{stem}_{len(names)}")
-    demos = [align_file(p, config, name) for p, name in zip(paths, names)]
+    demos = [align_file(p, config, name) for p, name in tqdm(list(zip(paths, names)), desc="preprocess",
+                                                               unit="demo", disable=not progress)]
     save_aligned(demos, out, config)
     summary = {
         "out": str(out),

@@ -88,8 +88,8 @@ class _Sampler:
 class _TimedPolicy:
     """Wraps a policy to stamp each action with the env clock at the moment it is sent."""
 
-    def __init__(self, policy: Policy, env: TaviEnv, on_first_act=None):
-        self.policy, self.env, self.on_first_act = policy, env, on_first_act
+    def __init__(self, policy: Policy, env: TaviEnv, on_first_act=None, on_act=None):
+        self.policy, self.env, self.on_first_act, self.on_act = policy, env, on_first_act, on_act
         self.send_times: list[float] = []
 
     def reset(self, placement) -> None:
@@ -101,6 +101,8 @@ class _TimedPolicy:
             # after reset, before the first physics substep: the t = 0 samples of every stream
             self.on_first_act(self.env)
         self.send_times.append(round(float(self.env.data.time), 9))
+        if self.on_act is not None:
+            self.on_act()
         return self.policy.act(obs, step)
 
 
@@ -128,21 +130,26 @@ def record_demo(
     video: bool = False,
     rates: RecordingRates | None = None,
     policy: Policy | None = None,
+    progress: bool = False,
 ) -> tuple[Demo, list[np.ndarray]]:
     """Run the expert (or ``policy``) once, at the task's nominal placement by default, recording every stream at
     its own rate, and package it as a :class:`Demo`.
 
     Returns the demonstration and, if ``video``, frames rendered at the control rate for an mp4 (``env`` needs
     ``render_mode="rgb_array"``). ``demo.actions`` are the executed (clipped) targets, (T, 23) float32, sent at
-    ``demo.action_timestamps``.
+    ``demo.action_timestamps``. ``progress`` shows a bar of the control steps on stderr.
     """
+    from tqdm.auto import tqdm
+
     rates = rates or RecordingRates()
     timestep = float(env.model.opt.timestep)
     rates.validate(timestep)
     placement = placement or env.config.nominal
     samplers = _samplers(rates, timestep)
+    bar = tqdm(total=env.config.episode_length, desc=f"demo {env.config.name}", unit="step", disable=not progress)
     timed = _TimedPolicy(policy or ExpertPolicy(env.task), env, on_first_act=lambda e: [s.start(e) for s in
-                                                                                    samplers.values()])
+                                                                                    samplers.values()],
+                         on_act=bar.update)
 
     def hook(e: TaviEnv) -> None:
         t = round(float(e.data.time), 9)  # a nanosecond clock, free of the float drift of summed substeps
@@ -155,6 +162,7 @@ def record_demo(
         ep = run_episode(env, timed, placement=placement, seed=seed, record=True, video=video)
     finally:
         env.set_substep_hook(None)
+        bar.close()
     actions = np.asarray(ep.actions, dtype=np.float32)
     send_times = np.asarray(timed.send_times, dtype=np.float64)
     streams = {name: s.stream(*_DESCRIPTIONS[name], rate) for (name, s), rate in

@@ -41,6 +41,52 @@ def demo_file_problems(path: Path) -> list[str]:
     return []
 
 
+#: Float arrays of an aligned demonstration that must be finite (images are uint8).
+FINITE_ARRAYS = ("timestamps", "hand_joints", "arm_pose", "fingertips", "tactile", "action")
+
+
+def value_problems(d, where: str) -> list[str]:
+    """Row counts and NaN/inf in the arrays of an :class:`~tavi.data.preprocess.AlignedDemo`; ``where`` names it
+    (``FILE: demos/NAME``)."""
+    out = []
+    k = len(d.timestamps)
+    for key in ("grid_index",) + FINITE_ARRAYS + ("image",):
+        v = np.asarray(getattr(d, key))
+        if len(v) != k:
+            out.append(f"{where}/{key} has {len(v)} rows, expected {k} like timestamps")
+        elif v.dtype.kind == "f":
+            bad = ~np.isfinite(v.reshape(len(v), -1)).all(axis=1)
+            if bad.any():
+                out.append(f"{where}/{key} contains NaN or infinite values ({int(bad.sum())} rows, first at row "
+                           f"{int(np.flatnonzero(bad)[0])})")
+    return out
+
+
+def stored_state_problems(path: Path) -> list[str]:
+    """The stored ``state`` of each aligned demonstration: finite and equal to hand_joints ⊕ arm_pose (readers
+    derive it, so a corrupt copy would otherwise go unseen)."""
+    out = []
+    try:
+        with h5py.File(path, "r") as f:
+            for name in f.get("demos", {}):
+                g = f["demos"][name]
+                if "state" not in g:
+                    out.append(f"{path}: demos/{name} has no 'state' dataset")
+                    continue
+                state = g["state"][()]
+                if state.dtype.kind == "f" and not np.isfinite(state).all():
+                    bad = ~np.isfinite(state.reshape(len(state), -1)).all(axis=1)
+                    out.append(f"{path}: demos/{name}/state contains NaN or infinite values ({int(bad.sum())} rows, "
+                               f"first at row {int(np.flatnonzero(bad)[0])})")
+                elif "hand_joints" in g and "arm_pose" in g:
+                    want = np.concatenate([g["hand_joints"][()], g["arm_pose"][()]], axis=1)
+                    if want.shape != state.shape or not np.array_equal(want.astype(state.dtype), state):
+                        out.append(f"{path}: demos/{name}/state differs from hand_joints ⊕ arm_pose")
+    except (OSError, KeyError, ValueError) as e:
+        out.append(f"{path}: corrupt content ({e})")
+    return out
+
+
 def aligned_problems(path: Path) -> list[str]:
     try:
         demos = load_aligned(path)
@@ -55,15 +101,10 @@ def aligned_problems(path: Path) -> list[str]:
         if k == 0:
             out.append(f"{where} is empty (no steps)")
             continue
-        for key in ("grid_index", "hand_joints", "arm_pose", "fingertips", "tactile", "image", "action"):
-            v = getattr(d, key)
-            if len(v) != k:
-                out.append(f"{where}/{key} has {len(v)} rows, expected {k} like timestamps")
-            elif v.dtype.kind == "f" and not np.all(np.isfinite(v)):
-                out.append(f"{where}/{key} contains NaN or infinite values")
-        if k > 1 and not np.all(np.diff(d.timestamps) > 0):
+        out += value_problems(d, where)
+        if k > 1 and np.isfinite(d.timestamps).all() and not np.all(np.diff(d.timestamps) > 0):
             out.append(f"{where}/timestamps must be strictly increasing")
-    return out
+    return out + stored_state_problems(path)
 
 
 def validate_path(path: str | os.PathLike, camera: int | None = None) -> tuple[str, list[str]]:
@@ -79,7 +120,7 @@ def validate_path(path: str | os.PathLike, camera: int | None = None) -> tuple[s
             return "lerobot", lerobot_problems(path)
         if is_holodex(path):
             return "holodex", holodex_problems(path, camera)
-        files = sorted((p for p in path.glob("*.h5") if not p.name.startswith(".")),
+        files = sorted((p for p in path.glob("*.h5") if not p.name.startswith(".")),  # temporaries are dot-files
                        key=lambda p: natural_key(p.name))
         if not files:
             return "unknown", [f"{path}: no demonstrations here (no *.h5 files, no Holo-Dex folders, "

@@ -8,6 +8,8 @@ from pathlib import Path
 
 import numpy as np
 
+from .. import argtypes as at
+
 log = logging.getLogger(__name__)
 
 DEFAULT_ROOT = Path("runs/encoders")
@@ -39,19 +41,24 @@ def load_or_collect_demos(task: str, n_extra: int, seed: int, cache_dir: Path, p
     """Task demos (expert + ``n_extra``), cached as :func:`demo_cache_path`."""
     from .data import DemoArrays, collect_task_demos
 
+    from ..io import atomic_file
+
+    keys = ("images", "hand_joints", "arm_pose", "actions", "tactile")
     path = demo_cache_path(task, n_extra, seed, cache_dir)
     if path.is_file():
-        with np.load(path) as z:
-            lengths = z["lengths"]
-            cuts = np.cumsum(lengths)[:-1]
-            parts = {k: np.split(z[k], cuts) for k in ("images", "hand_joints", "arm_pose", "actions", "tactile")}
-            return [DemoArrays(*(parts[k][i] for k in ("images", "hand_joints", "arm_pose", "actions", "tactile")),
-                               success=bool(z["success"][i])) for i in range(len(lengths))]
+        try:
+            with np.load(path) as z:
+                lengths = z["lengths"]
+                cuts = np.cumsum(lengths)[:-1]
+                parts = {k: np.split(z[k], cuts) for k in keys}
+                return [DemoArrays(*(parts[k][i] for k in keys), success=bool(z["success"][i]))
+                        for i in range(len(lengths))]
+        except (OSError, ValueError, KeyError, EOFError) as e:
+            log.warning("%s: unreadable demo cache (%s), collecting the demos again", path, type(e).__name__)
     demos = collect_task_demos(task, n_extra=n_extra, seed=seed, progress=progress)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    np.savez(path, lengths=np.array([len(d) for d in demos]), success=np.array([d.success for d in demos]),
-             **{k: np.concatenate([getattr(d, k) for d in demos])
-                for k in ("images", "hand_joints", "arm_pose", "actions", "tactile")})
+    with atomic_file(path) as tmp, open(tmp, "wb") as fh:  # a killed run leaves no half-written cache
+        np.savez(fh, lengths=np.array([len(d) for d in demos]), success=np.array([d.success for d in demos]),
+                 **{k: np.concatenate([getattr(d, k) for d in demos]) for k in keys})
     return demos
 
 
@@ -61,14 +68,20 @@ def train_command(task: str, kind: str, loss: str, out: Path | None = None, demo
                   k: int = 5, val_fraction: float = 0.1, seed: int = 0, threads: int | None = 1,
                   max_minutes: float | None = None, logdir: Path | None = None, tactile_repr: str = "image",
                   play_episodes: int = 40, play_steps: int = 42, weights: str | None = None,
-                  augment: bool = False, root: Path = DEFAULT_ROOT, progress: bool = True) -> dict:
-    """Train (or, for ``pretrained``, wrap) one encoder and save it; returns a summary dict."""
+                  augment: bool = False, root: Path = DEFAULT_ROOT, progress: bool = True,
+                  overwrite: bool = False) -> dict:
+    """Train (or, for ``pretrained``, wrap) one encoder and save it; returns a summary dict.
+
+    The outputs are checked first: an existing encoder file ``out`` needs ``overwrite``; ``logdir`` and the
+    demo cache under ``root`` may exist (TensorBoard adds an event file; the cache is reused)."""
+    from ..io import check_output_dir, check_output_file
     from .encoder import pretrained_resnet18_encoder, save_encoder
     from .train import TrainConfig, train_image_encoder, train_tactile_encoder
 
     name = f"{kind}_{loss}" if kind == "image" else f"tactile_byol_{tactile_repr}"
-    out = Path(out) if out else root / task / f"{name}.pt"
-    logdir = Path(logdir) if logdir else root / task / "tb" / name
+    out = check_output_file(Path(out) if out else root / task / f"{name}.pt", overwrite)
+    logdir = check_output_dir(Path(logdir) if logdir else root / task / "tb" / name, existing_ok=True)
+    check_output_dir(root, existing_ok=True)
     cfg = TrainConfig(loss=loss, steps=steps, batch_size=batch_size, lr=lr, temperature=temperature,
                       phase_window=phase_window,
                       joint_weight=joint_weight, k=k, seed=seed, threads=threads, max_minutes=max_minutes,
@@ -108,16 +121,28 @@ def train_command(task: str, kind: str, loss: str, out: Path | None = None, demo
 def eval_command(task: str, encoders: list[str] | None = None, resnet_weights: str | None = None,
                  rollouts: int = 100, seed: int = 1000, out: Path | None = None, train_missing: bool = False,
                  train_kwargs: dict | None = None, references: bool = False, root: Path = DEFAULT_ROOT,
-                 progress: bool = True) -> list[dict]:
+                 progress: bool = True, overwrite: bool = False) -> list[dict]:
     """Reward-quality rows for each encoder (see :mod:`tavi.encoders.reward_quality`); also writes
     ``out/report.json`` and ``out/report.png``. ``references`` adds two reference rows: raw pixels and an
-    untrained (randomly initialised) small CNN."""
+    untrained (randomly initialised) small CNN.
+
+    Checked before any work: ``out`` (it may exist and holds the rollout and feature caches; an existing report
+    needs ``overwrite``) and every encoder file."""
+    from ..io import atomic_file, check_output_dir, check_output_file
     from .encoder import load_encoder, pretrained_resnet18_encoder
     from .reward_quality import Rollouts, collect_rollouts, file_digest, plot_report, reward_quality
     from .train import IMAGE_LOSSES
 
-    out = Path(out) if out else root / task / "eval"
+    out = check_output_dir(Path(out) if out else root / task / "eval", existing_ok=True)
+    for name in ("report.json", "report.png"):
+        check_output_file(out / name, overwrite)
+    check_output_dir(root, existing_ok=True)
     paths = [Path(p) for p in encoders] if encoders else []
+    loaded = {}
+    for p in paths:  # unreadable or wrong encoder files fail before the rollouts are collected
+        loaded[p] = load_encoder(p)
+        if loaded[p].modality != "image":
+            raise ValueError(f"{p}: reward quality needs an image encoder, this is a {loaded[p].modality} encoder")
     if not paths:
         for loss in IMAGE_LOSSES:
             p = root / task / f"image_{loss}.pt"
@@ -132,14 +157,18 @@ def eval_command(task: str, encoders: list[str] | None = None, resnet_weights: s
                          "--resnet-weights")
     pretrained = pretrained_resnet18_encoder(resnet_weights, task) if resnet_weights else None  # fail early
     rpath = out / f"rollouts_n{rollouts}_s{seed}.npz"
+    ro = None
     if rpath.is_file():
-        ro = Rollouts.load(rpath)
-    else:
+        try:
+            ro = Rollouts.load(rpath)
+        except ValueError as e:
+            log.warning("%s; collecting the rollouts again", e)
+    if ro is None:
         ro = collect_rollouts(task, rollouts, seed=seed, progress=progress)
         ro.save(rpath)
     rows = []
     for p in paths:
-        enc = load_encoder(p)
+        enc = loaded[p] if p in loaded else load_encoder(p)
         if enc.modality != "image":
             raise ValueError(f"{p}: reward quality needs an image encoder, this is a {enc.modality} encoder")
         m = reward_quality(enc, ro, key=file_digest(p), cache_dir=out / "features")
@@ -160,8 +189,8 @@ def eval_command(task: str, encoders: list[str] | None = None, resnet_weights: s
         rows.append({"encoder": "random_init", "path": None, **reward_quality(rnd, ro)})
     for r in rows:
         r["task"] = task
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "report.json").write_text(json.dumps(rows, indent=2))
+    with atomic_file(out / "report.json") as tmp:
+        tmp.write_text(json.dumps(rows, indent=2))
     plot = plot_report(rows, out / "report.png", title=f"{task}: reward quality")
     if plot:
         for r in rows:
@@ -169,31 +198,25 @@ def eval_command(task: str, encoders: list[str] | None = None, resnet_weights: s
     return rows
 
 
-def _user_errors(fn):
-    """Missing user-supplied files are a clear one-line error, like ValueError in ``tavi.cli.main``."""
-    def wrapped(args) -> int:
-        try:
-            return fn(args)
-        except FileNotFoundError as e:
-            import sys
-
-            print(f"error: {e}", file=sys.stderr)
-            return 2
-    return wrapped
+def _sized(args, name: str, default: int) -> int:
+    """An explicit ``--NAME`` wins; else the ``--quick`` size, else the default (``--quick`` never overrides)."""
+    value = getattr(args, name)
+    if value is not None:
+        return value
+    return QUICK[name] if args.quick and name in QUICK else default
 
 
-@_user_errors
 def _cmd_train(args) -> int:
-    q = args.quick
     res = train_command(
         task=args.task, kind=args.kind, loss=args.loss, out=args.out,
-        demos=QUICK["demos"] if q else args.demos, steps=QUICK["steps"] if q else args.steps,
+        demos=_sized(args, "demos", 19), steps=_sized(args, "steps", 1500),
         batch_size=args.batch_size, lr=args.lr, temperature=args.temperature, joint_weight=args.joint_weight,
         phase_window=args.phase_window, drop_still=not args.keep_still,
         k=args.k, val_fraction=args.val_fraction, seed=args.seed, threads=args.threads or None,
         max_minutes=args.max_minutes, logdir=args.logdir, tactile_repr=args.tactile_repr,
-        play_episodes=QUICK["play_episodes"] if q else args.play_episodes, play_steps=args.play_steps,
-        weights=args.weights, augment=args.augment, root=Path(args.root), progress=not args.no_progress)
+        play_episodes=_sized(args, "play_episodes", 40), play_steps=args.play_steps,
+        weights=args.weights, augment=args.augment, root=Path(args.root), progress=not args.no_progress,
+        overwrite=args.overwrite)
     print(json.dumps(res) if args.json else json.dumps(res, indent=2))
     return 0
 
@@ -220,23 +243,24 @@ def tactile_eval_command(task: str, encoders: list[str] | None = None, episodes:
     return rows
 
 
-@_user_errors
 def _cmd_eval(args) -> int:
     q = args.quick
     if args.kind == "tactile":
+        if args.out or args.resnet_weights or args.train_missing or args.references:
+            raise ValueError("--out, --resnet-weights, --train-missing and --references are for --kind image; "
+                             "--kind tactile prints its rows")
         rows = tactile_eval_command(args.task, args.encoders, episodes=5 if q else 20, root=Path(args.root),
                                     progress=not args.no_progress)
         print(json.dumps(rows) if args.json else "\n".join(
             f"{r['task']:16s} {r['encoder']:22s} contact-set acc {r['contact_set_acc']:.3f}  pad acc "
             f"{r['pad_acc']:.3f}  (no-contact baseline {r['majority_set_acc']:.3f})" for r in rows))
         return 0
-    train_kwargs = {"demos": QUICK["demos"] if q else args.demos, "steps": QUICK["steps"] if q else args.steps,
+    train_kwargs = {"demos": _sized(args, "demos", 19), "steps": _sized(args, "steps", 1500),
                     "seed": args.train_seed, "threads": args.threads or None}
     rows = eval_command(task=args.task, encoders=args.encoders, resnet_weights=args.resnet_weights,
-                        rollouts=QUICK["rollouts"] if q else args.rollouts, seed=args.seed, out=args.out,
+                        rollouts=_sized(args, "rollouts", 100), seed=args.seed, out=args.out,
                         train_missing=args.train_missing, train_kwargs=train_kwargs, references=args.references,
-                        root=Path(args.root),
-                        progress=not args.no_progress)
+                        root=Path(args.root), progress=not args.no_progress, overwrite=args.overwrite)
     if args.json:
         print(json.dumps(rows))
     else:
@@ -266,12 +290,15 @@ def add_encoder_commands(subparsers) -> None:
     def common(p):
         p.add_argument("--task", default=default_task, choices=task_names)
         p.add_argument("--root", default=str(DEFAULT_ROOT), help="encoders live in ROOT/TASK/ (default %(default)s)")
-        p.add_argument("--threads", type=int, default=1, help="torch CPU threads (0: torch default)")
-        p.add_argument("--quick", action="store_true", help="tiny sizes, to check the command runs")
+        p.add_argument("--threads", type=at.count0, default=1, help="torch CPU threads (0: torch default; "
+                                                                    "default %(default)s)")
+        p.add_argument("--quick", action="store_true",
+                       help=f"tiny sizes, to check the command runs ({QUICK}; explicit options win)")
         p.add_argument("--no-progress", action="store_true", help="no progress bars")
         p.add_argument("--json", action="store_true", help="print JSON on one line")
-        p.add_argument("--demos", type=int, default=19, help="scripted demos besides the expert demo")
-        p.add_argument("--steps", type=int, default=1500, help="optimiser steps")
+        p.add_argument("--demos", type=at.count0, help="scripted demos besides the expert demo (default 19)")
+        p.add_argument("--steps", type=at.count, help="optimiser steps (default 1500)")
+        p.add_argument("--overwrite", action="store_true", help="replace an existing encoder file or report")
 
     t = sub.add_parser("train", help="train one encoder on a task's data and save it")
     common(t)
@@ -279,22 +306,25 @@ def add_encoder_commands(subparsers) -> None:
     t.add_argument("--loss", choices=LOSSES + ("pretrained",), default="tavi",
                    help="image: tavi|contrastive|joint|byol|bc|pretrained (needs --weights); tactile: byol")
     t.add_argument("--out", type=Path, help="encoder file (default ROOT/TASK/KIND_LOSS.pt)")
-    t.add_argument("--logdir", type=Path, help="TensorBoard directory (default ROOT/TASK/tb/NAME)")
-    t.add_argument("--batch-size", type=int, default=64)
-    t.add_argument("--lr", type=float, default=3e-4)
-    t.add_argument("--temperature", type=float, default=0.1, help="InfoNCE temperature")
+    t.add_argument("--logdir", type=Path, help="TensorBoard directory, may exist (default ROOT/TASK/tb/NAME)")
+    t.add_argument("--batch-size", type=at.count, default=64, help="default %(default)s")
+    t.add_argument("--lr", type=at.positive, default=3e-4, help="learning rate (default %(default)s)")
+    t.add_argument("--temperature", type=at.positive, default=0.1, help="InfoNCE temperature (default %(default)s)")
     t.add_argument("--keep-still", action="store_true",
                    help="train on every 10 Hz frame (default: drop still transitions, as the paper preprocesses)")
-    t.add_argument("--phase-window", type=float, default=0.0,
+    t.add_argument("--phase-window", type=at.float_in(0.0, 1.0), default=0.0,
                    help="InfoNCE: keys within this fraction of the episode of the anchor's moment are not negatives")
-    t.add_argument("--joint-weight", type=float, default=20.0, help="λ of the joint-change loss (tavi)")
-    t.add_argument("--k", type=int, default=5, help="time-contrastive offset in subsampled steps")
-    t.add_argument("--val-fraction", type=float, default=0.1, help="fraction of demos held out")
-    t.add_argument("--seed", type=int, default=0)
-    t.add_argument("--max-minutes", type=float, help="stop training after this wall time")
+    t.add_argument("--joint-weight", type=at.nonnegative, default=20.0,
+                   help="λ of the joint-change loss (tavi; default %(default)s)")
+    t.add_argument("--k", type=at.count, default=5, help="time-contrastive offset in subsampled steps "
+                                                        "(default %(default)s)")
+    t.add_argument("--val-fraction", type=at.float_in(0.0, 1.0, high_open=True), default=0.1,
+                   help="fraction of demos held out (default %(default)s)")
+    t.add_argument("--seed", type=at.seed, default=0, help="default %(default)s")
+    t.add_argument("--max-minutes", type=at.positive, help="stop training after this wall time (default: none)")
     t.add_argument("--tactile-repr", choices=("image", "stack", "raw"), default="image")
-    t.add_argument("--play-episodes", type=int, default=40, help="tactile play episodes to collect")
-    t.add_argument("--play-steps", type=int, default=42, help="steps per play episode")
+    t.add_argument("--play-episodes", type=at.count, help="tactile play episodes to collect (default 40)")
+    t.add_argument("--play-steps", type=at.count, default=42, help="steps per play episode (default %(default)s)")
     t.add_argument("--augment", action="store_true", help="random ±4 px image shifts (not for byol)")
     t.add_argument("--weights", help="ImageNet resnet18 state_dict file (--loss pretrained)")
     t.set_defaults(func=_cmd_train)
@@ -306,18 +336,19 @@ def add_encoder_commands(subparsers) -> None:
                    help="image: reward-quality report; tactile: contact probe on fresh play data")
     e.add_argument("--resnet-weights", help="also evaluate the ImageNet ResNet-18 from this state_dict file")
     e.add_argument("--train-missing", action="store_true", help="first train the default encoders that are missing")
-    e.add_argument("--train-seed", type=int, default=0, help="seed of --train-missing training")
+    e.add_argument("--train-seed", type=at.seed, default=0, help="seed of --train-missing training")
     e.add_argument("--references", action="store_true", help="add reference rows: raw pixels, untrained CNN")
-    e.add_argument("--rollouts", type=int, default=100, help="perturbed expert rollouts")
-    e.add_argument("--seed", type=int, default=1000, help="seed of the rollouts")
-    e.add_argument("--out", type=Path, help="report directory (default ROOT/TASK/eval)")
+    e.add_argument("--rollouts", type=at.count, help="perturbed expert rollouts (default 100)")
+    e.add_argument("--seed", type=at.seed, default=1000, help="seed of the rollouts (default %(default)s)")
+    e.add_argument("--out", type=Path, help="report directory, also holding the rollout and feature caches "
+                                            "(default ROOT/TASK/eval)")
     e.set_defaults(func=_cmd_eval)
 
     b = sub.add_parser("bench", help="encode latency on one core (and, with --train, TAVI training time)")
     b.add_argument("--task", default=default_task, choices=task_names)
-    b.add_argument("--image-size", type=int, default=84)
-    b.add_argument("--repeats", type=int, default=200)
+    b.add_argument("--image-size", type=at.pixels, default=84, help="default %(default)s")
+    b.add_argument("--repeats", type=at.count, default=200, help="default %(default)s")
     b.add_argument("--train", action="store_true", help="also time training the TAVI encoder (minutes)")
-    b.add_argument("--steps", type=int, default=1500)
+    b.add_argument("--steps", type=at.count, default=1500, help="--train: optimiser steps (default %(default)s)")
     b.add_argument("--json", action="store_true")
     b.set_defaults(func=_cmd_bench)

@@ -147,15 +147,20 @@ class Rollouts:
     goal_image: np.ndarray
 
     def save(self, path: str | Path) -> Path:
+        from ..io import atomic_file
+
         path = Path(path)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        np.savez_compressed(path, **self.__dict__)
+        with atomic_file(path) as tmp, open(tmp, "wb") as fh:  # a killed run leaves no half-written cache
+            np.savez_compressed(fh, **self.__dict__)
         return path
 
     @classmethod
     def load(cls, path: str | Path) -> "Rollouts":
-        with np.load(path) as z:
-            return cls(**{k: z[k] for k in cls.__dataclass_fields__})
+        try:
+            with np.load(path) as z:
+                return cls(**{k: z[k] for k in cls.__dataclass_fields__})
+        except (OSError, ValueError, KeyError, EOFError) as e:
+            raise ValueError(f"{path}: not a readable rollouts file ({type(e).__name__}: {e})") from None
 
     def final_index(self) -> np.ndarray:
         """(R,) index of each rollout's last frame."""
@@ -227,12 +232,17 @@ def cached_features(encoder, key: str, x: np.ndarray, cache_dir: str | Path | No
     """
     if cache_dir is None:
         return encoder.encode(x)
+    from ..io import atomic_file
+
     path = Path(cache_dir) / f"{key}_{array_digest(x)}.npy"
     if path.is_file():
-        return np.load(path)
+        try:
+            return np.load(path)
+        except (OSError, ValueError, EOFError):
+            log.warning("%s: unreadable feature cache, recomputing", path)
     f = encoder.encode(x)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    np.save(path, f)
+    with atomic_file(path) as tmp, open(tmp, "wb") as fh:
+        np.save(fh, f)
     return f
 
 

@@ -77,6 +77,7 @@ def evaluate(
     seed: int = 0,
     episodes: int = 10,
     video_episodes: int = 0,
+    progress: bool = False,
 ) -> tuple[EvalResult, list[Episode]]:
     """Evaluate a policy.
 
@@ -84,7 +85,10 @@ def evaluate(
         placements: ``"eval"`` for the task's 10 fixed evaluation placements, ``"random"`` for ``episodes``
             placements drawn from the training distribution with ``seed``.
         video_episodes: how many of the first episodes keep rendered frames.
+        progress: show a bar of the episodes on stderr.
     """
+    from tqdm.auto import tqdm
+
     cfg = env.config
     if placements == "eval":
         plist: list[Placement | None] = list(cfg.eval_placements)
@@ -98,7 +102,8 @@ def evaluate(
     else:
         raise ValueError(f"placements must be 'eval' or 'random', got {placements!r}")
     rows, kept = [], []
-    for i, (p, s) in enumerate(zip(plist, seeds)):
+    for i, (p, s) in enumerate(tqdm(list(zip(plist, seeds)), desc=f"eval {cfg.name}", unit="episode",
+                                    disable=not progress)):
         ep = run_episode(env, policy, placement=p, seed=s, video=i < video_episodes)
         log.info("%s %s episode %d at %s: %s", cfg.name, policy.name, i, p, "success" if ep.success else "failure")
         rows.append({"placement": [p.x, p.y, p.yaw], "success": ep.success})
