@@ -179,25 +179,16 @@ def test_bad_output_target_fails_before_the_work(cmd, fault, data, tmp_path, cap
     target = _target(fault, tmp_path, kind)
     before = {p: p.read_bytes() for p in tmp_path.rglob("*") if p.is_file()}
     # the work must not start: make every piece of work fail loudly if it does
-    import tavi.data.lerobot as lerobot
-    import tavi.data.preprocess as pre
-    import tavi.encoders.tactile as tactile
-    import tavi.evaluation as evaluation
-    import tavi.data.record as record
-    import tavi.data.holodex as holodex
-    import tavi.data.inspection as inspection
-    import tavi.encoders.reward_quality as rq
+    import importlib
 
     def no_work(*a, **k):
         raise AssertionError("the work started before the output was checked")
 
-    for mod, name in ((pre, "align_file"), (lerobot, "_gather"), (tactile, "collect_play_data"),
-                      (evaluation, "evaluate"), (record, "record_demo"), (holodex, "_write_demo"),
-                      (inspection, "inspect_demo"), (rq, "collect_rollouts")):
-        monkeypatch.setattr(mod, name, no_work)
-    import tavi.data as tdata
-
-    monkeypatch.setattr(tdata, "record_demo", no_work)
+    for mod, name in (("tavi.data.preprocess", "align_file"), ("tavi.data.lerobot", "_gather"),
+                      ("tavi.encoders.tactile", "collect_play_data"), ("tavi.evaluation", "evaluate"),
+                      ("tavi.data", "record_demo"), ("tavi.data.holodex", "_write_demo"),
+                      ("tavi.data.inspection", "inspect_demo"), ("tavi.encoders.reward_quality", "collect_rollouts")):
+        monkeypatch.setattr(importlib.import_module(mod), name, no_work)
     subs = {"OUT": str(target), "DEMO": str(data["demo"]), "HOLODEX": str(data["holodex"]),
             "ALIGNED": str(data["aligned"])}
     rc, out, err = run_cli([subs.get(a, a) for a in argv] + ["--root", str(tmp_path / "root")]
@@ -210,7 +201,6 @@ def test_bad_output_target_fails_before_the_work(cmd, fault, data, tmp_path, cap
 def test_every_output_option_documents_its_default_or_is_required():
     """``--out``-like options say in --help where their output goes."""
     p = build_parser()
-    sub = next(a for a in p._actions if isinstance(a, type(p._subparsers._group_actions[0])))
 
     def walk(parser, prog):
         for a in parser._actions:
@@ -219,14 +209,14 @@ def test_every_output_option_documents_its_default_or_is_required():
                 yield prog, a
             if hasattr(a, "choices") and isinstance(a.choices, dict):
                 for name, child in a.choices.items():
-                    yield from walk(child, f"{prog} {name}")
+                    if name not in ("train", "run"):  # their options belong to the learner's config
+                        yield from walk(child, f"{prog} {name}")
 
     found = list(walk(p, "tavi"))
-    assert len(found) >= 10
+    assert len(found) >= 9
     for prog, a in found:
         text = (a.help or "").lower()
-        assert a.required or "default" in text or "also write" in text, (prog, a.option_strings, a.help)
-    assert sub is not None
+        assert a.required or "default" in text, (prog, a.option_strings, a.help)
 
 
 # =============================================================================== 2. no silent overwrite
@@ -496,7 +486,7 @@ SETTINGS = [
     (["encoder", "train"], "--demos", "-1"),
     (["encoder", "train"], "--batch-size", "0"),
     (["encoder", "train"], "--lr", "0"),
-    (["encoder", "train"], "--lr", "-1e-3"),
+    (["encoder", "train"], "--lr", "-0.001"),
     (["encoder", "train"], "--temperature", "0"),
     (["encoder", "train"], "--k", "0"),
     (["encoder", "train"], "--val-fraction", "1.5"),
@@ -707,14 +697,31 @@ def test_long_commands_accept_no_progress(argv):
 def test_eval_shows_a_progress_bar_unless_no_progress(capsys, monkeypatch):
     """The bar counts the episodes on stderr; --no-progress silences it (the episodes are stubbed: the bar is
     what is tested)."""
-    import tavi.evaluation.evaluate as ev
+    import importlib
+
+    ev = importlib.import_module("tavi.evaluation.evaluate")
 
     class _Ep:
         success, frames = True, []
 
     monkeypatch.setattr(ev, "run_episode", lambda *a, **k: _Ep())
+    monkeypatch.setattr(sys.stderr, "isatty", lambda: True, raising=False)  # bars are for terminals only
     rc, out, err = run_cli(["eval", "--policy", "expert", "--task", "peg_insertion"], capsys)
     assert rc == 0, err
     assert "10/10" in err and "episode" in err, err
     rc, out, err = run_cli(["eval", "--policy", "expert", "--task", "peg_insertion", "--no-progress"], capsys)
+    assert rc == 0 and err == "", err
+
+
+def test_no_progress_bar_when_stderr_is_not_a_terminal(capsys, monkeypatch):
+    import importlib
+
+    ev = importlib.import_module("tavi.evaluation.evaluate")
+
+    class _Ep:
+        success, frames = True, []
+
+    monkeypatch.setattr(ev, "run_episode", lambda *a, **k: _Ep())
+    monkeypatch.setattr(sys.stderr, "isatty", lambda: False, raising=False)
+    rc, out, err = run_cli(["eval", "--policy", "expert", "--task", "peg_insertion"], capsys)
     assert rc == 0 and err == "", err

@@ -71,8 +71,7 @@ def cmd_export(args) -> int:
 
 
 def cmd_inspect(args) -> int:
-    from tqdm.auto import tqdm
-
+    from .._progress import progress_bar
     from ..io import check_output_dir, check_output_file
     from .demo import iter_demo_paths
     from .inspection import format_summary, inspect_demo, plot_demo
@@ -84,7 +83,7 @@ def cmd_inspect(args) -> int:
         for path in paths:
             figures[path] = check_output_file(fig_dir / f"{Path(path).stem}_inspect.png", args.overwrite)
     results = []
-    for path in tqdm(paths, desc="inspect", unit="demo", disable=args.no_progress or len(paths) < 2):
+    for path in progress_bar(paths, not args.no_progress and len(paths) > 1, desc="inspect", unit="demo"):
         summary = inspect_demo(path)
         if path in figures:
             summary["figure"] = str(plot_demo(path, figures[path], frames=args.frames))

@@ -358,7 +358,7 @@ def import_holodex(path: str | os.PathLike, out: str | os.PathLike, *, task: str
         overwrite: replace a non-empty ``out`` (never the recordings themselves: ``out`` may not contain them).
         progress: a bar of the demonstrations on stderr.
     """
-    from tqdm.auto import tqdm
+    from .._progress import progress_bar
 
     path, out = Path(path), Path(out)
     check_not_input(out, [path], "output directory")
@@ -376,7 +376,7 @@ def import_holodex(path: str | os.PathLike, out: str | os.PathLike, *, task: str
         raise DemoFormatError.from_problems(problems)
     summary = {"out": str(out), "task": task, "demos": {}}
     with atomic_dir(out, overwrite) as tmp:
-        for rec in tqdm(recordings, desc="import", unit="demo", disable=not progress):
+        for rec in progress_bar(recordings, progress, desc="import", unit="demo"):
             info = _write_demo(rec, tmp / f"{rec.folder.name}.h5", task, control_hz, image_size, swap_rb)
             summary["demos"][rec.folder.name] = {
                 **info, **{name: len(s) for name, s in rec.streams.items()},

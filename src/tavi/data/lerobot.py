@@ -200,7 +200,7 @@ def _finite(demos: Sequence[AlignedDemo], where: str) -> None:
 
 
 def _gather(source, config: PreprocessConfig | None, progress: bool = False) -> tuple[list[AlignedDemo], dict]:
-    from tqdm.auto import tqdm
+    from .._progress import progress_bar
 
     if isinstance(source, (list, tuple)) and source and isinstance(source[0], AlignedDemo):
         _finite(source, "<demos>")
@@ -219,14 +219,14 @@ def _gather(source, config: PreprocessConfig | None, progress: bool = False) -> 
             from .validate import stored_state_problems
 
             demos = load_aligned(path)
+            _finite(demos, str(path))
             problems = stored_state_problems(path)
             if problems:
                 raise DemoFormatError.from_problems(problems)
-            _finite(demos, str(path))
             return demos, cfg
     config = config or PreprocessConfig()
     paths = list(iter_demo_paths(path))
-    return [align_file(p, config) for p in tqdm(paths, desc="preprocess", unit="demo", disable=not progress)], \
+    return [align_file(p, config) for p in progress_bar(paths, progress, desc="preprocess", unit="demo")], \
         asdict(config)
 
 
@@ -361,9 +361,12 @@ def _read_json(path: Path) -> dict:
     if not path.is_file():
         raise DemoFormatError(f"{path}: missing (not a LeRobot v3 dataset?)")
     try:
-        return json.loads(path.read_text())
+        value = json.loads(path.read_text())
     except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
         raise DemoFormatError(f"{path}: not valid JSON ({e})") from None
+    if not isinstance(value, dict):
+        raise DemoFormatError(f"{path}: expected a JSON object, got {type(value).__name__}")
+    return value
 
 
 def _read_parquet(path: Path):

@@ -428,7 +428,7 @@ def preprocess(path: str | os.PathLike | Sequence[str | os.PathLike], out: str |
     Returns a summary with ``kept_per_demo`` (kept steps per demonstration name), ``grid_per_demo`` (10 Hz
     samples before dropping) and the config.
     """
-    from tqdm.auto import tqdm
+    from .._progress import progress_bar
 
     config = config or PreprocessConfig()
     config.validate()
@@ -441,8 +441,8 @@ def preprocess(path: str | os.PathLike | Sequence[str | os.PathLike], out: str |
     for p in paths:
         stem = Path(p).stem
         names.append(stem if stem not in names else f"{stem}_{len(names)}")
-    demos = [align_file(p, config, name) for p, name in tqdm(list(zip(paths, names)), desc="preprocess",
-                                                               unit="demo", disable=not progress)]
+    demos = [align_file(p, config, name) for p, name in progress_bar(list(zip(paths, names)), progress,
+                                                                       desc="preprocess", unit="demo")]
     save_aligned(demos, out, config)
     summary = {
         "out": str(out),

@@ -139,14 +139,15 @@ def record_demo(
     ``render_mode="rgb_array"``). ``demo.actions`` are the executed (clipped) targets, (T, 23) float32, sent at
     ``demo.action_timestamps``. ``progress`` shows a bar of the control steps on stderr.
     """
-    from tqdm.auto import tqdm
+    from .._progress import progress_bar
 
     rates = rates or RecordingRates()
     timestep = float(env.model.opt.timestep)
     rates.validate(timestep)
     placement = placement or env.config.nominal
     samplers = _samplers(rates, timestep)
-    bar = tqdm(total=env.config.episode_length, desc=f"demo {env.config.name}", unit="step", disable=not progress)
+    bar = progress_bar(total=env.config.episode_length, desc=f"demo {env.config.name}", unit="step",
+                       enabled=progress)
     timed = _TimedPolicy(policy or ExpertPolicy(env.task), env, on_first_act=lambda e: [s.start(e) for s in
                                                                                     samplers.values()],
                          on_act=bar.update)

@@ -80,6 +80,8 @@ def stored_state_problems(path: Path) -> list[str]:
                                f"first at row {int(np.flatnonzero(bad)[0])})")
                 elif "hand_joints" in g and "arm_pose" in g:
                     want = np.concatenate([g["hand_joints"][()], g["arm_pose"][()]], axis=1)
+                    if not np.isfinite(want).all():
+                        continue  # reported as NaN in hand_joints / arm_pose
                     if want.shape != state.shape or not np.array_equal(want.astype(state.dtype), state):
                         out.append(f"{path}: demos/{name}/state differs from hand_joints ⊕ arm_pose")
     except (OSError, KeyError, ValueError) as e:

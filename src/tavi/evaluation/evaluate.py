@@ -87,7 +87,7 @@ def evaluate(
         video_episodes: how many of the first episodes keep rendered frames.
         progress: show a bar of the episodes on stderr.
     """
-    from tqdm.auto import tqdm
+    from .._progress import progress_bar
 
     cfg = env.config
     if placements == "eval":
@@ -102,8 +102,8 @@ def evaluate(
     else:
         raise ValueError(f"placements must be 'eval' or 'random', got {placements!r}")
     rows, kept = [], []
-    for i, (p, s) in enumerate(tqdm(list(zip(plist, seeds)), desc=f"eval {cfg.name}", unit="episode",
-                                    disable=not progress)):
+    for i, (p, s) in enumerate(progress_bar(list(zip(plist, seeds)), progress, desc=f"eval {cfg.name}",
+                                            unit="episode")):
         ep = run_episode(env, policy, placement=p, seed=s, video=i < video_episodes)
         log.info("%s %s episode %d at %s: %s", cfg.name, policy.name, i, p, "success" if ep.success else "failure")
         rows.append({"placement": [p.x, p.y, p.yaw], "success": ep.success})
