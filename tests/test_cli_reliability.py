@@ -725,3 +725,40 @@ def test_no_progress_bar_when_stderr_is_not_a_terminal(capsys, monkeypatch):
     monkeypatch.setattr(sys.stderr, "isatty", lambda: False, raising=False)
     rc, out, err = run_cli(["eval", "--policy", "expert", "--task", "peg_insertion"], capsys)
     assert rc == 0 and err == "", err
+
+
+def test_ctrl_c_while_parsing_exits_130(capsys, monkeypatch):
+    import tavi.cli
+
+    monkeypatch.setattr(tavi.cli, "build_parser", _interrupt)
+    rc, out, err = run_cli(["data", "validate", "x"], capsys)
+    assert rc == 130 and err.strip() == "interrupted", err
+
+
+@pytest.mark.slow
+def test_sigint_to_a_running_eval_exits_130_and_writes_nothing(tmp_path):
+    """A real ``tavi eval`` process, interrupted after its first episode: exit 130, one line, no result file and
+    no temporary left."""
+    import selectors
+    import time
+
+    out = tmp_path / "res.json"
+    env = {**os.environ, "PYTHONPATH": str(ROOT / "src")}
+    proc = subprocess.Popen([sys.executable, "-m", "tavi", "eval", "--policy", "expert", "--task", "peg_insertion",
+                             "--placements", "random", "--episodes", "50", "--out", str(out), "-v"],
+                            env=env, stderr=subprocess.PIPE, stdout=subprocess.PIPE, text=True, cwd=tmp_path)
+    lines, deadline = [], time.monotonic() + 240
+    sel = selectors.DefaultSelector()
+    sel.register(proc.stderr, selectors.EVENT_READ)
+    while time.monotonic() < deadline and not any("episode 0" in ln for ln in lines):
+        if sel.select(timeout=1.0):
+            line = proc.stderr.readline()
+            if not line:
+                break
+            lines.append(line)
+    assert any("episode 0" in ln for ln in lines), "".join(lines)
+    proc.send_signal(signal.SIGINT)
+    _, rest = proc.communicate(timeout=120)
+    assert proc.returncode == 130, rest
+    assert "Traceback" not in rest and rest.strip().splitlines()[-1] == "interrupted", rest
+    assert not out.exists() and temporaries(tmp_path) == []

@@ -341,7 +341,11 @@ def main(argv: list[str] | None = None) -> int:
     """``tavi ARGV``; returns the exit code: 0, 2 for bad input (``ValueError`` such as
     :class:`tavi.io.InputError`, and argparse's errors), 1 for a failure of the work, 130 for Ctrl-C. Each error is
     one line on stderr; ``-v`` adds the traceback of a failure of the work."""
-    args = build_parser().parse_args(argv)
+    try:
+        args = build_parser().parse_args(argv)
+    except KeyboardInterrupt:  # Ctrl-C while the parser imports the task registry
+        print("interrupted", file=sys.stderr)
+        return 130
     logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING,
                         format="%(asctime)s %(name)s %(levelname)s %(message)s")
     try:
