@@ -294,7 +294,8 @@ def _corrupt_file_cases():
             yield "demo", corruption, cmd
         for cmd in ("validate", "export"):
             yield "aligned", corruption, cmd
-        for cmd in ("encoder eval --encoders", "encoder eval --resnet-weights", "encoder train --weights"):
+        for cmd in ("encoder eval --encoders", "encoder eval --kind tactile", "encoder eval --resnet-weights",
+                    "encoder train --weights"):
             yield "encoder", corruption, cmd
 
 
@@ -308,6 +309,8 @@ def _argv(cmd: str, path: Path, tmp_path: Path) -> list:
         "eval --demo": ["eval", "--policy", "openloop", "--demo", path, "--no-progress"],
         "encoder eval --encoders": ["encoder", "eval", "--encoders", path, "--rollouts", "2", "--no-progress",
                                     "--root", tmp_path / "out" / "root"],
+        "encoder eval --kind tactile": ["encoder", "eval", "--kind", "tactile", "--encoders", path, "--no-progress",
+                                        "--root", tmp_path / "out" / "root"],
         "encoder eval --resnet-weights": ["encoder", "eval", "--resnet-weights", path, "--rollouts", "2",
                                           "--no-progress", "--root", tmp_path / "out" / "root"],
         "encoder train --weights": ["encoder", "train", "--loss", "pretrained", "--weights", path, "--out",
@@ -318,11 +321,13 @@ def _argv(cmd: str, path: Path, tmp_path: Path) -> list:
 @pytest.mark.parametrize("what,corruption,cmd", list(_corrupt_file_cases()))
 def test_corrupt_file(what, corruption, cmd, data, image_encoder, tmp_path, capsys, monkeypatch):
     import tavi.encoders.reward_quality as rq
+    import tavi.encoders.tactile as tactile
 
     def no_rollouts(*a, **k):
         raise AssertionError("rollouts collected before the encoder files were checked")
 
     monkeypatch.setattr(rq, "collect_rollouts", no_rollouts)
+    monkeypatch.setattr(tactile, "collect_play_data", no_rollouts)
     src = {"demo": data["demo"], "aligned": data["aligned"], "encoder": Path(image_encoder)}[what]
     path = _copy(src, tmp_path / ("bad" + src.suffix))
     CORRUPTIONS[corruption](path)
@@ -458,6 +463,8 @@ SETTINGS = [
     (["demo", "--out", "o"], "--seed", "-1"),
     (["demo", "--out", "o"], "--image-size", "0"),
     (["demo", "--out", "o"], "--image-size", "-84"),
+    (["demo", "--out", "o"], "--image-size", "15"),
+    (["demo", "--out", "o"], "--image-size", "big"),
     (["eval", "--policy", "expert"], "--seed", "-3"),
     (["eval", "--policy", "expert", "--placements", "random"], "--episodes", "0"),
     (["eval", "--policy", "expert", "--placements", "random"], "--episodes", "-2"),
@@ -524,6 +531,14 @@ def test_bad_setting_is_an_argparse_error(argv, option, value, capsys, monkeypat
     monkeypatch.setattr(bench_enc, "bench_encode", ran)
     rc, out, err = run_cli(argv + [option, value], capsys)
     assert_one_line_error(rc, err, 2, option, value)
+
+
+def test_unknown_gymnasium_env_is_bad_input(capsys, monkeypatch):
+    import tavi.learner.gym_train as gt
+
+    monkeypatch.setattr(gt, "train_gym", lambda *a, **k: pytest.fail("training started"))
+    rc, out, err = run_cli(["bench", "learner", "--env", "NoSuchEnv-v0"], capsys)
+    assert_one_line_error(rc, err, 2, "--env NoSuchEnv-v0")
 
 
 def test_good_settings_still_parse():
@@ -762,3 +777,11 @@ def test_sigint_to_a_running_eval_exits_130_and_writes_nothing(tmp_path):
     assert proc.returncode == 130, rest
     assert "Traceback" not in rest and rest.strip().splitlines()[-1] == "interrupted", rest
     assert not out.exists() and temporaries(tmp_path) == []
+
+
+def test_tactile_eval_checks_the_encoder_kind_before_collecting(image_encoder, capsys, monkeypatch):
+    import tavi.encoders.tactile as tactile
+
+    monkeypatch.setattr(tactile, "collect_play_data", lambda *a, **k: pytest.fail("play data collected"))
+    rc, out, err = run_cli(["encoder", "eval", "--kind", "tactile", "--encoders", image_encoder], capsys)
+    assert_one_line_error(rc, err, 2, image_encoder, "not a tactile encoder")

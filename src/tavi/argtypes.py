@@ -31,6 +31,11 @@ def int_at_least(low: int) -> Callable[[str], int]:
     return _number(int, f"an integer >= {low}", lambda v: v >= low)
 
 
+def int_in(low: int, high: int) -> Callable[[str], int]:
+    """An integer in ``[low, high]``."""
+    return _number(int, f"an integer in [{low}, {high}]", lambda v: low <= v <= high)
+
+
 def float_at_least(low: float) -> Callable[[str], float]:
     """A finite number ``>= low``."""
     return _number(float, f"a finite number >= {low:g}", lambda v: v >= low)
@@ -56,10 +61,12 @@ count = int_at_least(1)
 count0 = int_at_least(0)
 #: Image sides in pixels.
 pixels = int_at_least(1)
+#: The simulated camera's image side, px (what :class:`tavi.envs.TaviEnv` accepts).
+camera_pixels = int_in(16, 1024)
 #: Rates (Hz), durations (s, min), learning rates, temperatures.
 positive = float_above(0.0)
 #: Thresholds and weights that may be zero.
 nonnegative = float_at_least(0.0)
 
-__all__ = ["count", "count0", "float_above", "float_at_least", "float_in", "int_at_least", "nonnegative",
-           "pixels", "positive", "seed"]
+__all__ = ["camera_pixels", "count", "count0", "float_above", "float_at_least", "float_in", "int_at_least",
+           "int_in", "nonnegative", "pixels", "positive", "seed"]

@@ -206,9 +206,16 @@ def cmd_bench(args) -> int:
 
         res = bench_preprocess(duration_s=args.duration, image_size=args.image_size)
     elif args.what == "learner":
+        import gymnasium as gym
         import torch
 
+        from .io import InputError
         from .learner.gym_train import train_gym
+
+        try:
+            gym.spec(args.env)
+        except gym.error.Error as e:
+            raise InputError(f"--env {args.env}: not a registered Gymnasium environment ({e})") from None
 
         torch.set_num_threads(1)
         res = train_gym(env_id=args.env, steps=args.steps, seed=args.seed)
@@ -253,7 +260,8 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--out", required=True, help="output directory (writes demo.h5 and demo.mp4 into it)")
     d.add_argument("--overwrite", action="store_true", help="replace demo.h5/demo.mp4 in a non-empty --out")
     d.add_argument("--seed", type=at.seed, default=0, help="episode seed (default: %(default)s)")
-    d.add_argument("--image-size", type=at.pixels, default=84, help="camera image side, px (default: %(default)s)")
+    d.add_argument("--image-size", type=at.camera_pixels, default=84,
+                   help="camera image side, px (default: %(default)s)")
     d.add_argument("--video", action=argparse.BooleanOptionalAction, default=True, help="also write demo.mp4")
     d.add_argument("--no-progress", action="store_true", help="no progress bar")
     d.add_argument("--json", action="store_true", help="print the summary on one line")
@@ -308,7 +316,8 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("what", choices=("sim", "preprocess", "learner"))
     _add_task(b)
     b.add_argument("--episodes", type=at.count, default=3, help="sim: expert episodes (default: %(default)s)")
-    b.add_argument("--image-size", type=at.pixels, default=84, help="camera image side, px (default: %(default)s)")
+    b.add_argument("--image-size", type=at.camera_pixels, default=84,
+                   help="camera image side, px (default: %(default)s)")
     b.add_argument("--duration", type=at.positive, default=120.0,
                    help="preprocess: recording length, s (default: %(default)s)")
     b.add_argument("--env", default="Pendulum-v1", help="learner: a Gymnasium env with Box spaces")

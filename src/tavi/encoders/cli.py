@@ -231,12 +231,14 @@ def tactile_eval_command(task: str, encoders: list[str] | None = None, episodes:
     paths = [Path(p) for p in encoders] if encoders else sorted((root / task).glob("tactile_*.pt"))
     if not paths:
         raise ValueError(f"no tactile encoders to evaluate under {root / task}; pass --encoders")
+    loaded = {p: load_encoder(p) for p in paths}  # bad encoder files fail before the play data is collected
+    for p, enc in loaded.items():
+        if enc.modality != "tactile":
+            raise ValueError(f"{p}: not a tactile encoder (a {enc.modality} encoder)")
     play = collect_play_data(task, episodes=episodes, seed=seed, progress=progress)
     rows = []
     for p in paths:
-        enc = load_encoder(p)
-        if enc.modality != "tactile":
-            raise ValueError(f"{p}: not a tactile encoder")
+        enc = loaded[p]
         rows.append({"task": task, "encoder": p.stem, **contact_probe(enc.encode(play.tactile), play)})
     rows.append({"task": task, "encoder": "raw_720", **contact_probe(play.tactile.reshape(len(play.tactile), -1)
                                                                      + 1e-6, play)})
