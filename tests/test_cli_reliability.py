@@ -785,3 +785,33 @@ def test_tactile_eval_checks_the_encoder_kind_before_collecting(image_encoder, c
     monkeypatch.setattr(tactile, "collect_play_data", lambda *a, **k: pytest.fail("play data collected"))
     rc, out, err = run_cli(["encoder", "eval", "--kind", "tactile", "--encoders", image_encoder], capsys)
     assert_one_line_error(rc, err, 2, image_encoder, "not a tactile encoder")
+
+
+@pytest.mark.parametrize("where", ["working directory", "its parent"])
+def test_overwrite_never_replaces_the_working_directory(where, data, tmp_path, capsys, monkeypatch):
+    work = tmp_path / "work"
+    work.mkdir()
+    (work / "precious.txt").write_text("precious")
+    monkeypatch.chdir(work)
+    out = "." if where == "working directory" else ".."
+    rc, _, err = run_cli(["data", "export", data["aligned"], "--format", "lerobot", "--out", out, "--overwrite"],
+                         capsys)
+    assert_one_line_error(rc, err, 2, out, "refusing to replace")
+    assert (work / "precious.txt").read_text() == "precious"
+
+
+def test_export_of_an_aligned_file_refuses_preprocessing_options(data, tmp_path, capsys):
+    rc, _, err = run_cli(["data", "export", data["aligned"], "--format", "lerobot", "--out", tmp_path / "ds",
+                          "--rate", "5"], capsys)
+    assert_one_line_error(rc, err, 2, data["aligned"], "already preprocessed")
+    assert not (tmp_path / "ds").exists()
+
+
+def test_export_checks_an_integer_rate_before_preprocessing(data, tmp_path, capsys, monkeypatch):
+    import importlib
+
+    monkeypatch.setattr(importlib.import_module("tavi.data.lerobot"), "align_file",
+                        lambda *a, **k: pytest.fail("preprocessing started"))
+    rc, _, err = run_cli(["data", "export", data["demo"], "--format", "lerobot", "--out", tmp_path / "ds",
+                          "--rate", "7.5"], capsys)
+    assert_one_line_error(rc, err, 2, "--rate 7.5", "integer")

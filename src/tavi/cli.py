@@ -22,7 +22,7 @@ def cmd_demo(args) -> int:
     from .envs import TaviEnv
     from .io import check_output_dir, check_output_file
 
-    out = check_output_dir(args.out, overwrite=args.overwrite)
+    out = check_output_dir(args.out, existing_ok=args.overwrite)  # --overwrite replaces the files, not the dir
     for name in ("demo.h5",) + (("demo.mp4",) if args.video else ()):
         check_output_file(out / name, overwrite=args.overwrite)
     env = TaviEnv(args.task, image_size=args.image_size, render_mode="rgb_array" if args.video else None)
@@ -48,7 +48,7 @@ def cmd_eval(args) -> int:
         check_output_file(args.out, overwrite=args.overwrite)
     n_video = args.videos if args.video_dir else 0
     if args.video_dir:
-        video_dir = check_output_dir(args.video_dir, overwrite=args.overwrite)
+        video_dir = check_output_dir(args.video_dir, existing_ok=args.overwrite)
         for i in range(n_video):
             check_output_file(video_dir / f"episode_{i:02d}.mp4", overwrite=args.overwrite)
     if args.demo and args.policy != "openloop":

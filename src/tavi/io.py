@@ -70,6 +70,16 @@ def check_not_input(out: str | os.PathLike, inputs, what: str = "output") -> Non
             raise InputError(f"{out}: {what} contains the input {item}; choose another --out")
 
 
+def _check_replaceable(path: Path) -> None:
+    """A directory that ``--overwrite`` would delete: never the working directory, home, or one of their
+    ancestors."""
+    real = path.resolve()
+    for keep, what in ((Path.cwd().resolve(), "the working directory"), (Path.home().resolve(), "the home directory")):
+        if real == keep or keep.is_relative_to(real):
+            raise InputError(f"{path}: refusing to replace {what if real == keep else 'a parent of ' + what} "
+                             f"with an output; choose a new --out")
+
+
 def check_output_file(path: str | os.PathLike, overwrite: bool = False, flag: str = "--overwrite") -> Path:
     """Check before the work that ``path`` can be written as a file: not a directory, under a writable directory,
     and, unless ``overwrite``, not an existing file (the error names ``flag``, the option that allows it)."""
@@ -100,8 +110,11 @@ def check_output_dir(path: str | os.PathLike, overwrite: bool = False, existing_
         if not os.access(path, os.W_OK | os.X_OK):
             raise InputError(f"{path}: output directory is not writable")
         _probe_writable(path, path)
-        if any(not is_temporary(p) for p in path.iterdir()) and not (overwrite or existing_ok):
+        non_empty = any(not is_temporary(p) for p in path.iterdir())
+        if non_empty and not (overwrite or existing_ok):
             raise InputError(f"{path}: output directory exists and is not empty (use {flag} to replace it)")
+        if non_empty and overwrite and not existing_ok:
+            _check_replaceable(path)
         return path
     _check_creatable(path)
     return path

@@ -199,6 +199,18 @@ def _finite(demos: Sequence[AlignedDemo], where: str) -> None:
         raise DemoFormatError.from_problems(problems)
 
 
+def _is_aligned(path: Path) -> bool:
+    import h5py
+
+    if not path.is_file():
+        return False
+    try:
+        with h5py.File(path, "r") as f:
+            return f.attrs.get("format") == ALIGNED_FORMAT
+    except OSError:
+        return False
+
+
 def _gather(source, config: PreprocessConfig | None, progress: bool = False) -> tuple[list[AlignedDemo], dict]:
     from .._progress import progress_bar
 
@@ -243,6 +255,13 @@ def export_lerobot(source: str | os.PathLike | Sequence[AlignedDemo], out: str |
     pa, pq = _pa()
     if isinstance(source, (str, os.PathLike)):
         check_not_input(out, [source], "output directory")
+        if _is_aligned(Path(source)) and config is not None and config != PreprocessConfig():
+            raise DemoFormatError(f"{source}: already preprocessed (a {ALIGNED_FORMAT} file, exported with its own "
+                                  "settings); the preprocessing options apply to demonstration files")
+    if config is not None:
+        config.validate()
+        if abs(config.rate_hz - round(config.rate_hz)) > 1e-9:
+            raise ValueError(f"--rate {config.rate_hz:g}: LeRobot needs an integer fps")
     check_output_dir(out, overwrite)
     demos, cfg = _gather(source, config, progress)
     if not demos:
