@@ -142,3 +142,32 @@ def test_directory_without_demos(tmp_path, capsys):
     assert main(["data", "preprocess", str(tmp_path / "empty"), "--out", str(tmp_path / "o.h5")]) == 2
     assert "contains no demonstration files" in capsys.readouterr().err
     assert main(["data", "validate", str(tmp_path / "empty")]) == 1
+
+
+def test_preprocess_api_never_overwrites_silently(good, tmp_path):
+    """The Python API keeps the CLI's promises: never onto an input, an existing output only with overwrite."""
+    from tavi.data.preprocess import load_aligned, preprocess
+    from tavi.io import InputError
+
+    path = _copy(good, tmp_path)
+    with pytest.raises(InputError, match="is the input"):
+        preprocess(path, path, overwrite=True)
+    out = tmp_path / "aligned.h5"
+    out.write_bytes(b"an older result")
+    with pytest.raises(InputError, match="exists"):
+        preprocess(path, out)
+    assert out.read_bytes() == b"an older result"
+    preprocess(path, out, overwrite=True)
+    assert len(load_aligned(out)) == 1
+
+
+@pytest.mark.parametrize("key", ["hand_joints", "action", "tactile"])
+def test_export_api_refuses_aligned_demos_with_nan(good, tmp_path, key):
+    from tavi.data.lerobot import export_lerobot
+    from tavi.data.preprocess import align_file
+
+    demo = align_file(good)
+    getattr(demo, key)[1] = np.nan
+    with pytest.raises(DemoFormatError, match=f"demos/demo/{key} contains NaN"):
+        export_lerobot([demo], tmp_path / "ds")
+    assert not (tmp_path / "ds").exists()
