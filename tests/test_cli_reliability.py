@@ -492,6 +492,7 @@ SETTINGS = [
     (["encoder", "train"], "--steps", "0"),
     (["encoder", "train"], "--demos", "-1"),
     (["encoder", "train"], "--batch-size", "0"),
+    (["encoder", "train"], "--batch-size", "1"),
     (["encoder", "train"], "--lr", "0"),
     (["encoder", "train"], "--lr", "-0.001"),
     (["encoder", "train"], "--temperature", "0"),
@@ -815,3 +816,15 @@ def test_export_checks_an_integer_rate_before_preprocessing(data, tmp_path, caps
     rc, _, err = run_cli(["data", "export", data["demo"], "--format", "lerobot", "--out", tmp_path / "ds",
                           "--rate", "7.5"], capsys)
     assert_one_line_error(rc, err, 2, "--rate 7.5", "integer")
+
+
+def test_import_tavi_registers_every_env_of_tavi_envs():
+    """``import tavi`` keeps its own light id table (no MuJoCo import); it must list every id of tavi.envs."""
+    import gymnasium
+
+    import tavi
+    import tavi.envs
+
+    assert dict(tavi.ENV_IDS) == dict(tavi.envs.ENV_IDS)
+    for env_id in tavi.envs.ENV_IDS.values():
+        assert gymnasium.registry[env_id].entry_point == "tavi.envs.dexterous_env:TaviEnv"

@@ -7,6 +7,9 @@ The package is laid out along the paper's pipeline:
 - :mod:`tavi.envs`    the Gymnasium environment composing robot and task;
 - :mod:`tavi.data`    the demonstration format and recording;
 - :mod:`tavi.evaluation` policies run at fixed or random placements, success rates, videos.
+
+``import tavi`` is light (no MuJoCo, no torch) and registers the Gymnasium ids of :data:`ENV_IDS`, so that
+``gymnasium.make("tavi/PegInsertion-v0")`` works after it.
 """
 
 from importlib.metadata import PackageNotFoundError, version as _version

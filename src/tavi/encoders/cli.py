@@ -309,7 +309,7 @@ def add_encoder_commands(subparsers) -> None:
                    help="image: tavi|contrastive|joint|byol|bc|pretrained (needs --weights); tactile: byol")
     t.add_argument("--out", type=Path, help="encoder file (default ROOT/TASK/KIND_LOSS.pt)")
     t.add_argument("--logdir", type=Path, help="TensorBoard directory, may exist (default ROOT/TASK/tb/NAME)")
-    t.add_argument("--batch-size", type=at.count, default=64, help="default %(default)s")
+    t.add_argument("--batch-size", type=at.int_at_least(2), default=64, help="default %(default)s")
     t.add_argument("--lr", type=at.positive, default=3e-4, help="learning rate (default %(default)s)")
     t.add_argument("--temperature", type=at.positive, default=0.1, help="InfoNCE temperature (default %(default)s)")
     t.add_argument("--keep-still", action="store_true",
