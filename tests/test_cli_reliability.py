@@ -141,8 +141,6 @@ def _target(kind_of_fault: str, tmp_path: Path, out_kind: str) -> Path:
             (p / "demo_inspect.png").write_text("precious")  # the figure it would write
         if out_kind == "evaldir":
             (p / "report.json").write_text("precious")
-        if out_kind == "dir" or out_kind == "logdir":
-            pass
         return p
     if kind_of_fault == "child of a file":
         (tmp_path / "afile").write_text("precious")
@@ -828,3 +826,15 @@ def test_import_tavi_registers_every_env_of_tavi_envs():
     assert dict(tavi.ENV_IDS) == dict(tavi.envs.ENV_IDS)
     for env_id in tavi.envs.ENV_IDS.values():
         assert gymnasium.registry[env_id].entry_point == "tavi.envs.dexterous_env:TaviEnv"
+
+
+@pytest.mark.slow
+def test_encoder_train_writes_only_where_out_says(tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    rc, out, err = run_cli(["encoder", "train", "--kind", "tactile", "--loss", "byol", "--quick", "--steps", "2",
+                            "--play-episodes", "1", "--play-steps", "4", "--no-progress", "--json",
+                            "--out", "sub/enc.pt"], capsys)
+    assert rc == 0, err
+    res = json.loads(out)
+    assert res["path"] == "sub/enc.pt" and res["logdir"] == str(Path("sub/tb/enc"))
+    assert sorted(p.name for p in tmp_path.iterdir() if p.name != "MUJOCO_LOG.TXT") == ["sub"]

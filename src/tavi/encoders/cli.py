@@ -79,8 +79,10 @@ def train_command(task: str, kind: str, loss: str, out: Path | None = None, demo
     from .train import TrainConfig, train_image_encoder, train_tactile_encoder
 
     name = f"{kind}_{loss}" if kind == "image" else f"tactile_byol_{tactile_repr}"
+    if logdir is None:  # beside the encoder file: the outputs go where --out says
+        logdir = Path(out).parent / "tb" / Path(out).stem if out else root / task / "tb" / name
     out = check_output_file(Path(out) if out else root / task / f"{name}.pt", overwrite)
-    logdir = check_output_dir(Path(logdir) if logdir else root / task / "tb" / name, existing_ok=True)
+    logdir = check_output_dir(Path(logdir), existing_ok=True)
     check_output_dir(root, existing_ok=True)
     cfg = TrainConfig(loss=loss, steps=steps, batch_size=batch_size, lr=lr, temperature=temperature,
                       phase_window=phase_window,
@@ -308,7 +310,8 @@ def add_encoder_commands(subparsers) -> None:
     t.add_argument("--loss", choices=LOSSES + ("pretrained",), default="tavi",
                    help="image: tavi|contrastive|joint|byol|bc|pretrained (needs --weights); tactile: byol")
     t.add_argument("--out", type=Path, help="encoder file (default ROOT/TASK/KIND_LOSS.pt)")
-    t.add_argument("--logdir", type=Path, help="TensorBoard directory, may exist (default ROOT/TASK/tb/NAME)")
+    t.add_argument("--logdir", type=Path, help="TensorBoard directory, may exist (default: tb/NAME beside --out, else "
+                                                 "ROOT/TASK/tb/NAME)")
     t.add_argument("--batch-size", type=at.int_at_least(2), default=64, help="default %(default)s")
     t.add_argument("--lr", type=at.positive, default=3e-4, help="learning rate (default %(default)s)")
     t.add_argument("--temperature", type=at.positive, default=0.1, help="InfoNCE temperature (default %(default)s)")
