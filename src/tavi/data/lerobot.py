@@ -44,7 +44,7 @@ from typing import Sequence
 import numpy as np
 
 from ..robot.allegro import JOINT_NAMES
-from ..io import atomic_dir, check_output_dir
+from ..io import atomic_dir, check_not_input, check_output_dir
 from .demo import DemoFormatError
 from .preprocess import ALIGNED_FORMAT, AlignedDemo, PreprocessConfig, align_file, load_aligned
 from .demo import iter_demo_paths
@@ -189,8 +189,33 @@ def _write_video(frames: np.ndarray, path: Path, fps: int) -> None:
             wr.append_data(np.ascontiguousarray(f, dtype=np.uint8))
 
 
-def _gather(source, config: PreprocessConfig | None) -> tuple[list[AlignedDemo], dict]:
+def _finite(demos: Sequence[AlignedDemo], where: str) -> None:
+    """Refuse NaN/inf in the exported arrays (images are uint8): LeRobot's stats and any learner would take
+    them silently."""
+    from .validate import value_problems
+
+    problems = [p for d in demos for p in value_problems(d, f"{where}: demos/{d.name}")]
+    if problems:
+        raise DemoFormatError.from_problems(problems)
+
+
+def _is_aligned(path: Path) -> bool:
+    import h5py
+
+    if not path.is_file():
+        return False
+    try:
+        with h5py.File(path, "r") as f:
+            return f.attrs.get("format") == ALIGNED_FORMAT
+    except OSError:
+        return False
+
+
+def _gather(source, config: PreprocessConfig | None, progress: bool = False) -> tuple[list[AlignedDemo], dict]:
+    from .._progress import progress_bar
+
     if isinstance(source, (list, tuple)) and source and isinstance(source[0], AlignedDemo):
+        _finite(source, "<demos>")
         return list(source), asdict(config or PreprocessConfig())
     path = Path(source)
     if path.is_file():
@@ -203,23 +228,42 @@ def _gather(source, config: PreprocessConfig | None) -> tuple[list[AlignedDemo],
         except OSError:
             fmt = None
         if fmt == ALIGNED_FORMAT:
-            return load_aligned(path), cfg
+            from .validate import stored_state_problems
+
+            demos = load_aligned(path)
+            _finite(demos, str(path))
+            problems = stored_state_problems(path)
+            if problems:
+                raise DemoFormatError.from_problems(problems)
+            return demos, cfg
     config = config or PreprocessConfig()
     paths = list(iter_demo_paths(path))
-    return [align_file(p, config) for p in paths], asdict(config)
+    return [align_file(p, config) for p in progress_bar(paths, progress, desc="preprocess", unit="demo")], \
+        asdict(config)
 
 
 def export_lerobot(source: str | os.PathLike | Sequence[AlignedDemo], out: str | os.PathLike, *,
                    config: PreprocessConfig | None = None, task: str | None = None,
-                   robot_type: str | None = None, overwrite: bool = False) -> dict:
+                   robot_type: str | None = None, overwrite: bool = False, progress: bool = False) -> dict:
     """Export to a LeRobot v3.0 dataset directory ``out`` (atomically).
 
     ``source``: a ``tavi-aligned`` file (exported as is), a demonstration file or directory (preprocessed first
     with ``config``), or a list of :class:`AlignedDemo`. ``task`` overrides the task text of every episode.
+    ``out`` is checked first: a non-empty directory needs ``overwrite``, and it may not be, contain or lie in
+    ``source``. NaN or infinite values are refused. ``progress``: a bar of the demonstrations preprocessed.
     """
     pa, pq = _pa()
+    if isinstance(source, (str, os.PathLike)):
+        check_not_input(out, [source], "output directory")
+        if _is_aligned(Path(source)) and config is not None and config != PreprocessConfig():
+            raise DemoFormatError(f"{source}: already preprocessed (a {ALIGNED_FORMAT} file, exported with its own "
+                                  "settings); the preprocessing options apply to demonstration files")
+    if config is not None:
+        config.validate()
+        if abs(config.rate_hz - round(config.rate_hz)) > 1e-9:
+            raise ValueError(f"--rate {config.rate_hz:g}: LeRobot needs an integer fps")
     check_output_dir(out, overwrite)
-    demos, cfg = _gather(source, config)
+    demos, cfg = _gather(source, config, progress)
     if not demos:
         raise ValueError(f"{source}: nothing to export")
     rate = float(cfg.get("rate_hz", 10.0))
@@ -336,9 +380,12 @@ def _read_json(path: Path) -> dict:
     if not path.is_file():
         raise DemoFormatError(f"{path}: missing (not a LeRobot v3 dataset?)")
     try:
-        return json.loads(path.read_text())
+        value = json.loads(path.read_text())
     except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
         raise DemoFormatError(f"{path}: not valid JSON ({e})") from None
+    if not isinstance(value, dict):
+        raise DemoFormatError(f"{path}: expected a JSON object, got {type(value).__name__}")
+    return value
 
 
 def _read_parquet(path: Path):
@@ -422,13 +469,28 @@ def read_lerobot(path: str | os.PathLike, decode_video: bool = True) -> list[Ali
     return out
 
 
+#: AlignedDemo attribute -> the LeRobot column it is read from (for naming the column in a problem).
+_COLUMN_OF = {"state": "observation.state", "hand_joints": "observation.state", "arm_pose": "observation.state",
+              "tactile": "observation.tactile", "fingertips": "observation.fingertips",
+              "timestamps": "observation.source_time", "action": "action"}
+
+
 def lerobot_problems(path: str | os.PathLike) -> list[str]:
-    """Problems reading a LeRobot export (empty list = it reads back)."""
+    """Problems reading a LeRobot export (empty list = it reads back with finite values)."""
     try:
-        read_lerobot(path)
+        demos = read_lerobot(path)
     except (DemoFormatError, ValueError) as e:
         return getattr(e, "problems", [str(e)])
-    return []
+    data_file = Path(path) / DATA_PATH.format(chunk_index=0, file_index=0)
+    out = []
+    for e, d in enumerate(demos):
+        for attr in ("state", "tactile", "fingertips", "timestamps", "action"):
+            v = np.asarray(getattr(d, attr))
+            bad = ~np.isfinite(v.reshape(len(v), -1)).all(axis=1)
+            if bad.any():
+                out.append(f"{data_file}: column {_COLUMN_OF[attr]!r} contains NaN or infinite values (episode {e}, "
+                           f"{int(bad.sum())} frames, first at frame {int(np.flatnonzero(bad)[0])})")
+    return out
 
 
 def is_lerobot(path: str | os.PathLike) -> bool:
