@@ -60,10 +60,17 @@ def validate_action(action, low: np.ndarray, high: np.ndarray) -> np.ndarray:
         raise ValueError(f"action has NaN or infinite values at dims {bad}")
     out = a.copy()
     out[:19] = np.clip(a[:19], low[:19], high[:19])
-    n = np.linalg.norm(out[19:])
+    # Normalise the quaternion by its largest component first: the squares of a finite but huge quaternion (1e200)
+    # overflow to inf, its "unit" version became 0, the wrist target NaN, and MuJoCo silently reset the simulation.
+    q = out[19:]
+    with np.errstate(over="ignore"):
+        n = np.linalg.norm(q)
     if n < 1e-6:
         raise ValueError("action quaternion (dims 19-22) has zero norm")
-    out[19:] /= n
+    if not np.isfinite(n):
+        q = q / np.max(np.abs(q))
+        n = np.linalg.norm(q)
+    out[19:] = q / n
     return out
 
 

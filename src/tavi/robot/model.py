@@ -48,6 +48,12 @@ class HandConfig:
     density: float = 800.0
     weld_solref: tuple[float, float] = (0.01, 1.0)
     weld_solimp: tuple[float, float, float] = (0.95, 0.99, 0.001)
+    #: Joint-limit constraint: as stiff as the 2 ms step allows (time constant 2 dt, critically damped) and at full
+    #: impedance from the first 1 mm of violation. With MuJoCo's defaults (0.02 s; 0.9-0.95) the limits are softer
+    #: than the wrist weld and the table's contacts, so a hand pushed into the table or swung hard had its fingers
+    #: bent far past their limits (docs/robot.md, "Joint limits").
+    limit_solref: tuple[float, float] = (0.004, 1.0)
+    limit_solimp: tuple[float, float, float] = (0.999, 0.9999, 0.001)
 
 
 def _f(v) -> str:
@@ -150,7 +156,8 @@ def hand_mjcf(home_pos, home_quat=PALM_DOWN_QUAT, config: HandConfig | None = No
     fingers = "".join(_finger_xml(f, sensors) for f in allegro.FINGERS)
     default = (
         f'<default class="hand">'
-        f'<joint armature="{act.armature}" damping="{act.damping}" limited="true"/>'
+        f'<joint armature="{act.armature}" damping="{act.damping}" limited="true" '
+        f'solreflimit="{_f(cfg.limit_solref)}" solimplimit="{_f(cfg.limit_solimp)}"/>'
         f'<geom density="{cfg.density}" friction="{cfg.friction} 0.01 0.001" condim="4" rgba="0.15 0.15 0.17 1"/>'
         f'<position kp="{act.kp}" kv="{act.kv}" forcerange="{-act.force_limit} {act.force_limit}" forcelimited="true"/>'
         f'<default class="tip"><geom rgba="0.85 0.85 0.82 1"/></default>'
