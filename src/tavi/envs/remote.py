@@ -171,7 +171,11 @@ class RemoteRobot:
         self.timeout = float(timeout)
         self._ctx = zmq.Context()
         self._sock: zmq.Socket | None = None
-        self._info = RobotInfo.from_dict(self._call("info"))
+        try:
+            self._info = RobotInfo.from_dict(self._call("info"))
+        except BaseException:
+            self.close()
+            raise
 
     def _socket(self) -> zmq.Socket:
         if self._sock is None:

@@ -177,7 +177,7 @@ class SimRobot:
             camera={"width": image_size, "height": image_size, "pos": list(cam.pos), "target": list(cam.target),
                     "fovy": cam.fovy},
         )
-        self._obs, _ = self.env.reset(seed=0)
+        self._obs: dict | None = None  # the scene is reset at first use, in the thread that uses the robot
 
     @property
     def info(self) -> RobotInfo:
@@ -187,15 +187,22 @@ class SimRobot:
     def task(self) -> Task:
         return self.env.task
 
+    def _current(self) -> dict:
+        if self._obs is None:  # rendering needs an EGL context, current in one thread only: made on first use
+            self._obs, _ = self.env.reset(seed=0)
+        return self._obs
+
     def observe(self) -> Observation:
+        o = self._current()
         t = float(self.env.data.time)
-        o = self._obs
         return Observation(o["image"], o["tactile"], o["hand_joints"], o["arm_pose"], t, t, t, t)
 
     def command(self, action) -> None:
+        self._current()
         self._obs, *_ = self.env.step(action)
 
     def home(self) -> None:
+        self._current()
         start, home = self.env.target, np.asarray(self._info.home_action)
         q1 = home[19:] if np.dot(start[19:], home[19:]) >= 0 else -home[19:]
         for k in range(1, self.home_steps + 1):
