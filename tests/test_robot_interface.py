@@ -138,6 +138,23 @@ def test_robot_env_equals_tavi_env_for_the_same_seed():
         renv.close()
 
 
+def test_gymnasium_env_checker_passes_on_robot_env():
+    import warnings
+
+    from gymnasium.utils.env_checker import check_env
+
+    benign = ("symmetric and normalized space", "minimum value is -infinity", "maximum value is infinity")
+    env = RobotEnv(SimRobot("sponge_flipping"), "sponge_flipping")
+    try:
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            check_env(env, skip_render_check=True)
+    finally:
+        env.close()
+    unexpected = [str(w.message) for w in caught if not any(b in str(w.message) for b in benign)]
+    assert not unexpected, unexpected
+
+
 def test_human_reset_and_success_prompt_the_operator():
     out = io.StringIO()
     operator = Operator(input=io.StringIO("\nmaybe\ny\n\nn\n"), output=out)
