@@ -49,7 +49,7 @@ class HandConfig:
     weld_solref: tuple[float, float] = (0.01, 1.0)
     weld_solimp: tuple[float, float, float] = (0.95, 0.99, 0.001)
     #: Joint-limit constraint: as stiff as the 2 ms step allows (time constant 2 dt, critically damped) and at full
-    #: impedance from the first 1 mm of violation. With MuJoCo's defaults (0.02 s; 0.9-0.95) the limits are softer
+    #: impedance from the first 0.001 rad of violation. With MuJoCo's defaults (0.02 s; 0.9-0.95) the limits are softer
     #: than the wrist weld and the table's contacts, so a hand pushed into the table or swung hard had its fingers
     #: bent far past their limits (docs/robot.md, "Joint limits").
     limit_solref: tuple[float, float] = (0.004, 1.0)
