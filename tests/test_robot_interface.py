@@ -275,6 +275,15 @@ def test_force_ceiling_stops_the_episode_and_homes_the_hand(fake, caplog):
     safe.command(_home(robot))  # a new episode clears the stop
 
 
+def test_non_finite_observation_stops_the_episode(fake, caplog):
+    robot, safe = fake
+    robot.tactile[2, 0, 0, 1] = np.nan
+    with caplog.at_level(logging.WARNING, logger=SAFETY_LOGGER):
+        safe.observe()
+    assert safe.stopped == "bad_observation_stop" and robot.homed == 1
+    assert "bad_observation_stop: non-finite tactile reading" in _messages(caplog)[0]
+
+
 def test_force_ceiling_in_simulation_ends_the_episode(caplog):
     """The expert's grasp presses harder than a 2 N ceiling: the episode ends early with the hand sent home."""
     task = "peg_insertion"
@@ -417,6 +426,18 @@ def test_killed_server_gives_robot_timeout_within_the_timeout(tmp_path):
         with pytest.raises(RobotTimeout, match="no reply to 'observe' within 2 s"):
             remote.observe()
         assert time.monotonic() - t0 < 3.0
+        # A server started again on the same port is picked up by the same client.
+        proc = subprocess.Popen([sys.executable, "-c", code], env=env, cwd=tmp_path,
+                                stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+        deadline = time.monotonic() + 60
+        while True:
+            try:
+                obs = remote.observe()
+                break
+            except RobotTimeout:
+                assert proc.poll() is None, proc.stderr.read().decode()
+                assert time.monotonic() < deadline, "the restarted server did not answer within 60 s"
+        assert obs.hand_joints_time == 0.0  # a fresh simulation
         remote.close()
     finally:
         if proc.poll() is None:
