@@ -301,8 +301,14 @@ class RobotEnv(gym.Env):
         if h != w:
             raise InputError(f"robot {info.name}: image must be square, got {h}x{w}")
         self.image_size = h
-        self.camera = CameraConfig(**{**info.camera, "pos": tuple(info.camera["pos"]),
-                                      "target": tuple(info.camera["target"])}) if info.camera else None
+        self.camera: CameraConfig | None = None
+        if info.camera:
+            try:
+                self.camera = CameraConfig(**{**info.camera, "pos": tuple(info.camera["pos"]),
+                                              "target": tuple(info.camera["target"])})
+            except (KeyError, TypeError) as e:
+                raise InputError(f"robot {info.name}: camera calibration: expected width, height, pos, target, "
+                                 f"fovy ({e})") from None
         low = np.asarray(info.action_low, dtype=np.float32)
         high = np.asarray(info.action_high, dtype=np.float32)
         self.action_space = gym.spaces.Box(low, high, dtype=np.float32)
