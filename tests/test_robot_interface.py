@@ -16,7 +16,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from tavi._mujoco import mujoco
 from tavi.envs import TaviEnv
 from tavi.envs.remote import RemoteRobot, RobotServer, pack, unpack
 from tavi.envs.robot import (Observation, Operator, Robot, RobotEnv, RobotError, RobotInfo, RobotTimeout, SimRobot,

@@ -349,6 +349,7 @@ class RobotEnv(gym.Env):
             if requested is None:
                 requested = self.task.sample_placement(self.np_random)
             self.operator.reset_scene(self.config.name, requested, self.episode)
+            logger.info("episode %d: the operator reset the scene for placement %s", self.episode, requested)
             self.placement = self.requested_placement = requested
         self._step = 0
         self._obs = self.robot.observe()
@@ -369,6 +370,8 @@ class RobotEnv(gym.Env):
             self._success = self.robot.success()
         elif truncated:
             self._success = self.operator.label_success(self.episode)
+            logger.info("episode %d: the operator labelled it a %s", self.episode,
+                        "success" if self._success else "failure")
         info = self._info()
         if self.robot.stopped is not None:
             info["safety_stop"] = self.robot.stopped
