@@ -10,3 +10,12 @@ The package is laid out along the paper's pipeline:
 """
 
 __version__ = "0.1.0"
+
+
+def __getattr__(name: str):
+    """Lazy public API: ``tavi.load_policy(run_dir)`` imports the learner only when used."""
+    if name == "load_policy":
+        from .learner.policy import load_policy
+
+        return load_policy
+    raise AttributeError(f"module 'tavi' has no attribute {name!r}")

@@ -6,10 +6,15 @@ import argparse
 import json
 import logging
 import sys
+from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Annotated
 
 import numpy as np
+import tyro
 
+from .io import InputError
+from .learner.config import TrainConfig
 from .tasks import DEFAULT_TASK, TASK_NAMES
 
 
@@ -55,14 +60,14 @@ def cmd_eval(args) -> int:
         env = TaviEnv(args.task, render_image=False, render_mode="rgb_array" if args.video_dir else None)
         policy = OpenLoopPolicy(actions)
     else:
-        from .learner.policy import ResidualPolicy
+        from .learner.policy import load_policy
 
         if not Path(args.policy).is_dir():
             raise SystemExit(f"error: unknown policy {args.policy!r}; use 'expert', 'openloop' or a run directory")
-        policy = ResidualPolicy(args.policy)
+        policy = load_policy(args.policy)
         if policy.task != args.task:
             raise SystemExit(f"error: {args.policy} was trained on {policy.task!r}, not {args.task!r}")
-        env = TaviEnv(args.task, image_size=policy.config.image_size,
+        env = TaviEnv(args.task, image_size=policy.image_size,
                       render_mode="rgb_array" if args.video_dir else None)
     n_video = args.videos if args.video_dir else 0
     res, episodes = evaluate(env, policy, placements=args.placements, seed=args.seed, episodes=args.episodes,
@@ -83,102 +88,93 @@ def cmd_eval(args) -> int:
     return 0
 
 
-def _agent_settings(pairs: list[str], cls=None, flag: str = "--agent") -> dict:
-    """``["noise_hold=95", "mc_target=true"]`` -> typed settings of the dataclass ``cls`` (default DrQv2Config);
-    unknown names and values of the wrong type are errors."""
-    from dataclasses import fields
+@dataclass
+class TrainCommand:
+    """``tavi train``: online training (a residual learner on open-loop replay, OT reward) into a run directory.
 
-    from .learner.drqv2 import DrQv2Config
+    Attributes:
+        train: the training settings (defaults: :class:`tavi.learner.config.TrainConfig`).
+        out: run directory (config.json, checkpoint.pt, policy.pt, videos, tensorboard).
+        resume: continue the run in ``out`` with its own settings (``--steps`` extends its budget).
+        overwrite: replace the run in ``out``.
+        progress: a progress bar.
+    """
 
-    cls = cls or DrQv2Config
-    types = {f.name: f.type for f in fields(cls)}
-    out = {}
-    for pair in pairs:
-        name, sep, value = pair.partition("=")
-        if not sep or name not in types:
-            raise SystemExit(f"error: {flag} expects NAME=VALUE with NAME one of {', '.join(types)}; got {pair!r}")
-        kind = types[name] if isinstance(types[name], str) else types[name].__name__
-        try:
-            if kind == "bool":
-                if value.lower() not in ("true", "false", "1", "0"):
-                    raise ValueError(value)
-                out[name] = value.lower() in ("true", "1")
-            elif kind == "str":
-                out[name] = value
-            else:
-                out[name] = int(value) if kind == "int" else float(value)
-        except ValueError:
-            article = "an" if kind == "int" else "a"
-            raise SystemExit(f"error: {flag} {name} expects {article} {kind}, got {value!r}") from None
-    return out
+    out: str
+    train: Annotated[TrainConfig, tyro.conf.arg(name="")] = field(default_factory=TrainConfig)
+    resume: bool = False
+    overwrite: bool = False
+    progress: bool = True
 
 
-def _add_learner_args(p: argparse.ArgumentParser) -> None:
-    """Options of the online learner shared by ``tavi train`` and ``tavi run``."""
-    p.add_argument("--inputs", default="image,tactile,proprio,base",
-                   help="policy inputs, comma separated subset of image,tactile,proprio,base,start")
-    p.add_argument("--arm-offset-window", choices=("episode", "reach"), default="episode",
-                   help="arm offsets on every step, or only through the demo's reach and grasp (then fading out)")
-    p.add_argument("--finite-horizon", action="store_true",
-                   help="the episode's last step is terminal (needed by --agent mc_target=true)")
-    p.add_argument("--agent", action="append", metavar="NAME=VALUE",
-                   help="any DrQv2Config setting, e.g. --agent noise_hold=10 (repeatable)")
-    p.add_argument("--learner", choices=("drqv2", "held_offset"), default="drqv2",
-                   help="drqv2 (the paper's) or held_offset (one arm offset per episode from the first frame)")
-    p.add_argument("--held-offset", action="append", metavar="NAME=VALUE",
-                   help="any HeldOffsetConfig setting, e.g. --held-offset context=features (repeatable)")
+class _PassThrough(argparse.ArgumentParser):
+    """A sub-command parser that hands all its arguments on (as ``rest``) to tyro, except ``-v``/``--verbose``."""
+
+    def parse_known_args(self, args=None, namespace=None):
+        ns = argparse.Namespace() if namespace is None else namespace
+        for k, v in self._defaults.items():
+            setattr(ns, k, v)
+        args = list(args or [])
+        ns.rest = [a for a in args if a not in ("-v", "--verbose")]
+        if len(ns.rest) != len(args):
+            ns.verbose = True
+        return ns, []
 
 
-def _learner_settings(args) -> dict:
-    """TrainConfig settings from the shared learner options (the agent's as a dict under ``agent``)."""
-    from .learner.held_offset import HeldOffsetConfig
-
-    held = _agent_settings(args.held_offset or [], HeldOffsetConfig, "--held-offset")
+def _tyro_parse(cls, argv: list[str], prog: str, default=None):
+    """Parse with tyro; bad values exit 2 with tyro's message, settings' own checks raise InputError."""
     try:
-        held_cfg = HeldOffsetConfig(**held)
-    except ValueError as e:
-        raise SystemExit(f"error: {e}") from None
-    return {"policy_inputs": tuple(args.inputs.split(",")), "arm_offset_window": args.arm_offset_window,
-            "finite_horizon": args.finite_horizon, "agent": _agent_settings(args.agent or []),
-            "learner": args.learner, "held_offset": held_cfg}
+        return tyro.cli(cls, args=argv, prog=prog, default=default)
+    except ValueError as e:  # a dataclass's own check (e.g. drqv2.nstep must be >= 1)
+        raise InputError(str(e)) from None
+
+
+def check_sections(cfg: TrainConfig) -> None:
+    """A setting of a learner not in use is an error (it would be silently ignored)."""
+    from .learner.learners import LEARNER_SECTIONS
+
+    defaults = TrainConfig()
+    for section in ("drqv2", "held_offset"):
+        if section not in LEARNER_SECTIONS[cfg.learner] and getattr(cfg, section) != getattr(defaults, section):
+            changed = [k for k, v in getattr(cfg, section).to_dict().items()
+                       if v != getattr(getattr(defaults, section), k)]
+            raise InputError(f"--{section.replace('_', '-')}.{changed[0]}: a {section} setting, but the learner is "
+                             f"{cfg.learner}")
 
 
 def cmd_train(args) -> int:
-    from .learner.drqv2 import DrQv2Config
-    from .learner.online import TrainConfig, train_tavi
+    from .learner.trainer import train_tavi
 
-    if args.resume:
-        trainer = train_tavi(None, args.out, resume=True)
+    argv = list(args.rest)
+    cmd = _tyro_parse(TrainCommand, argv, "tavi train")
+    if cmd.resume:
+        given = {k for k, v in cmd.train.to_dict().items() if v != TrainConfig().to_dict()[k]} - {"steps"}
+        if given:
+            raise InputError(f"--resume continues the run with its own settings; got {', '.join(sorted(given))} "
+                             "(only --steps may extend it)")
+        if cmd.overwrite:
+            raise InputError("--resume and --overwrite exclude each other")
+        steps = cmd.train.steps if any(a == "--steps" or a.startswith("--steps=") for a in argv) else None
+        trainer = train_tavi(None, cmd.out, resume=True, progress=cmd.progress, steps=steps)
     else:
-        learner = _learner_settings(args)
-        settings = learner.pop("agent")
-        settings.update({k: v for k, v in (("lr", args.lr), ("batch_size", args.batch_size),
-                                           ("seed_steps", args.seed_steps), ("ou_steps", args.ou_steps))
-                         if v is not None})
-        agent = DrQv2Config(**settings)
-        cfg = TrainConfig(task=args.task, steps=args.steps, seed=args.seed, image_encoder=args.image_encoder,
-                          tactile_encoder=args.tactile_encoder, reward_features=args.reward_features,
-                          episode_frames=args.episode_frames or None, expert_frames=args.expert_frames or None,
-                          video_every=args.video_every, agent=agent,
-                          residual_dims=tuple(int(d) for d in args.residual_dims.split(",")) if args.residual_dims
-                          else None, **learner)
-        trainer = train_tavi(cfg, args.out)
-    h = trainer.history
-    last = h[-10:]
-    print(json.dumps({"run_dir": str(args.out), "episodes": trainer.episode, "env_steps": trainer.global_step,
+        check_sections(cmd.train)
+        trainer = train_tavi(cmd.train, cmd.out, overwrite=cmd.overwrite, progress=cmd.progress)
+    last = trainer.history[-10:]
+    print(json.dumps({"run_dir": str(cmd.out), "episodes": trainer.episode, "env_steps": trainer.global_step,
                       "last10_success": sum(e["success"] for e in last), "last10_reward": float(np.mean(
                           [e["reward"] for e in last])) if last else None}))
     return 0
 
 
 def cmd_run(args) -> int:
-    from .pipeline import run_main
+    from .pipeline import RunConfig, quick_train_config, run_main
 
-    try:
-        res = run_main(task=args.task, out=args.out, seed=args.seed, quick=args.quick, steps=args.steps,
-                       learner=_learner_settings(args))
-    except ValueError as e:  # bad learner settings
-        raise SystemExit(f"error: {e}") from None
+    argv = list(args.rest)
+    quick = "--quick" in argv
+    default = RunConfig(train=quick_train_config(), quick=True) if quick else None
+    cfg = _tyro_parse(RunConfig, argv, "tavi run", default=default)
+    check_sections(cfg.train)
+    res = run_main(cfg)
     print(json.dumps({k: v for k, v in res.items() if k != "per_episode"}, indent=2))
     return 0
 
@@ -234,34 +230,13 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--json", action="store_true", help="print one JSON object")
     e.set_defaults(func=cmd_eval)
 
-    t = sub.add_parser("train", help="online TAVI training (residual RL with the OT reward) in simulation")
-    _add_task(t)
-    t.add_argument("--out", required=True, help="run directory (config, checkpoint, videos, tensorboard)")
-    t.add_argument("--resume", action="store_true", help="continue the run in --out where it stopped")
-    t.add_argument("--steps", type=int, default=10_000)
-    t.add_argument("--seed", type=int, default=0)
-    t.add_argument("--image-encoder", help="frozen image encoder file (tavi encoder train)")
-    t.add_argument("--tactile-encoder", help="frozen tactile encoder file; default: per-pad force sums")
-    t.add_argument("--reward-features", default="image", choices=("image", "tactile", "image+tactile"))
-    t.add_argument("--episode-frames", type=int, default=10, help="last N episode frames matched (0: all)")
-    t.add_argument("--expert-frames", type=int, default=1, help="against the last K expert frames (0: all)")
-    t.add_argument("--video-every", type=int, default=25, help="write a video every N episodes (0: never)")
-    t.add_argument("--residual-dims", help="comma-separated action dims the residual may change (default: the task's)")
-    t.add_argument("--lr", type=float)
-    t.add_argument("--batch-size", type=int)
-    t.add_argument("--seed-steps", type=int)
-    t.add_argument("--ou-steps", type=int)
-    _add_learner_args(t)
-    t.set_defaults(func=cmd_train)
-
-    r = sub.add_parser("run", help="the main job: demo, replay, evaluation, summary")
-    _add_task(r)
-    r.add_argument("--out", default="runs/default")
-    r.add_argument("--seed", type=int, default=0)
-    r.add_argument("--quick", action="store_true", help="tiny sizes: checks the pipeline in well under a minute")
-    r.add_argument("--steps", type=int, help="online training env steps (default 10000; 300 with --quick)")
-    _add_learner_args(r)
-    r.set_defaults(func=cmd_run)
+    # train and run: typed settings (tavi.learner.config.TrainConfig, tavi.pipeline.RunConfig) parsed by tyro;
+    # `tavi train --help` lists them all (dotted names for the learners' sections: --drqv2.nstep 10)
+    for name, func, text in (("train", cmd_train, "online TAVI training in simulation (tavi train --help)"),
+                             ("run", cmd_run, "the main job: demo, encoder, training, evaluation (tavi run --help)")):
+        t = sub.add_parser(name, help=text, add_help=False)
+        t.__class__ = _PassThrough  # every argument after the command goes to tyro
+        t.set_defaults(func=func)
 
     b = sub.add_parser("bench", help="benchmarks")
     b.add_argument("what", choices=("sim", "preprocess", "learner"))

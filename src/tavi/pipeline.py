@@ -1,4 +1,4 @@
-"""The main job (``tavi run`` / ``make run``): the paper's whole method on one simulated task."""
+"""The main job (``tavi run`` / ``make run``): the whole method on one simulated task."""
 
 from __future__ import annotations
 
@@ -6,16 +6,15 @@ import json
 import logging
 import os
 import time
-from dataclasses import fields
+from dataclasses import dataclass, field, replace
 from pathlib import Path
+from typing import Annotated
 
 import numpy as np
+import tyro
 
-from .data import record_demo, save_demo, write_video
-from .io import atomic_file
-from .envs import TaviEnv
-from .evaluation import OpenLoopPolicy, evaluate
-from .tasks import DEFAULT_TASK
+from .io import InputError, atomic_file, check_output_dir
+from .learner.config import TrainConfig
 
 log = logging.getLogger(__name__)
 
@@ -28,56 +27,68 @@ def write_json(obj, path: str | os.PathLike) -> Path:
     return path
 
 
-def run_main(task: str = DEFAULT_TASK, out: str | os.PathLike = "runs/default", seed: int = 0,
-             quick: bool = False, steps: int | None = None, progress: bool = True,
-             learner: dict | None = None) -> dict:
-    """The whole method on one task: expert demo → image encoder → online TAVI training → evaluation → report.
+@dataclass
+class RunConfig:
+    """``tavi run``: expert demo -> image encoder -> online training -> evaluation -> report, in ``out``.
 
-    Args:
-        quick: tiny sizes (encoder and RL steps), to check that everything runs in well under a minute.
-        steps: env steps of online training (default 10 000, the paper's ~30-minute budget; 300 with ``quick``).
-        learner: other :class:`~tavi.learner.online.TrainConfig` settings (``policy_inputs``,
-            ``arm_offset_window``, ``finite_horizon``, ``learner``...), with DrQ-v2's under ``agent`` and the
-            held-offset learner's under ``held_offset`` (dicts of :class:`~tavi.learner.drqv2.DrQv2Config` /
-            :class:`~tavi.learner.held_offset.HeldOffsetConfig` fields, or config objects); default: the paper's.
-
-    Writes into ``out``: ``demo.h5``/``demo.mp4``, ``encoders/``, ``train/`` (the training run), ``eval/`` videos,
-    ``results.json`` and ``report.html``.
+    Attributes:
+        train: the training settings (``tavi run`` trains its own image encoder: no ``image_encoder``).
+        out: output directory.
+        quick: tiny sizes (encoder and RL steps), to check that everything runs in about a minute; they are the
+            defaults of the settings, so explicit settings still apply.
+        overwrite: replace an existing output directory.
+        progress: progress bars.
     """
+
+    train: Annotated[TrainConfig, tyro.conf.arg(name="")] = field(default_factory=TrainConfig)
+    out: str = "runs/default"
+    quick: bool = False
+    overwrite: bool = False
+    progress: bool = True
+
+
+#: What ``quick`` changes (the defaults of these settings): RL steps, DrQ-v2's warm-up and batch, no videos.
+QUICK_STEPS = 300
+QUICK_ENCODER = {"demos": 4, "steps": 30}
+
+
+def quick_train_config(base: TrainConfig | None = None) -> TrainConfig:
+    """The quick sizes on top of ``base`` (default: the defaults)."""
+    base = base or TrainConfig()
+    return replace(base, steps=QUICK_STEPS, video_every=0,
+                   drqv2=replace(base.drqv2, seed_steps=100, ou_steps=100, batch_size=64))
+
+
+def run_main(config: RunConfig) -> dict:
+    """The whole method on one task: expert demo -> image encoder -> online training -> evaluation -> report.
+
+    Writes into ``config.out``: ``demo.h5``/``demo.mp4``, ``encoders/``, ``train/`` (the training run), ``eval/``
+    videos, ``results.json`` and ``report.html``. Every setting is checked before anything is written.
+    """
+    from .data import record_demo, save_demo, write_video
     from .encoders.cli import train_command
+    from .envs import TaviEnv
+    from .evaluation import OpenLoopPolicy, evaluate
     from .evaluation.report import write_report
-    from .learner.drqv2 import DrQv2Config
-    from .learner.features import OPTIONAL_INPUTS, POLICY_INPUTS
-    from .learner.held_offset import HeldOffsetConfig
-    from .learner.online import TrainConfig, check_learner_inputs, train_tavi
-    from .learner.policy import ResidualPolicy
+    from .learner.policy import load_policy
+    from .learner.trainer import check_settings, train_tavi
 
     t0 = time.perf_counter()
-    # settings are checked before the demo and the encoder are made
-    n_steps = steps if steps is not None else (300 if quick else 10_000)
-    learner = dict(learner or {})
-    allowed = {f.name for f in fields(TrainConfig)} - {"task", "steps", "seed", "image_encoder", "video_every"}
-    bad = sorted(set(learner) - allowed)
-    if bad:
-        raise ValueError(f"unknown learner settings for tavi run: {bad}; allowed: {sorted(allowed)}")
-    agent = {**({"seed_steps": 100, "ou_steps": 100, "batch_size": 64} if quick else {}), **learner.pop("agent", {})}
-    try:
-        agent_cfg = DrQv2Config(**agent)
-        if isinstance(learner.get("held_offset"), dict):
-            learner["held_offset"] = HeldOffsetConfig(**learner["held_offset"])
-    except TypeError as e:
-        raise ValueError(f"unknown agent or held_offset setting: {e}") from None
-    inputs = tuple(learner.get("policy_inputs", POLICY_INPUTS))
-    if not inputs or set(inputs) - set(POLICY_INPUTS + OPTIONAL_INPUTS):
-        raise ValueError(f"policy inputs must be a non-empty subset of {POLICY_INPUTS + OPTIONAL_INPUTS}, "
-                         f"got {inputs}")
-    check_learner_inputs(learner.get("learner", "drqv2"), learner.get("held_offset", HeldOffsetConfig()), inputs)
-    # the remaining settings are checked by a config without the encoder (made further down) and so without image
-    # inputs
-    TrainConfig(task=task, steps=n_steps, seed=seed, agent=agent_cfg,
-                **{**learner, "policy_inputs": ("proprio",), "reward_features": "tactile", "learner": "drqv2"})
-    out = Path(out)
+    cfg, out = config.train, Path(config.out)
+    if cfg.image_encoder:
+        raise InputError("tavi run trains its own image encoder: give no image_encoder (use tavi train for that)")
+    if cfg.tactile_encoder and not Path(cfg.tactile_encoder).is_file():
+        raise InputError(f"tactile_encoder: encoder file not found: {cfg.tactile_encoder}")
+    check_settings(cfg)
+    check_output_dir(out, overwrite=config.overwrite)
+    if config.overwrite and out.is_dir() and any(out.iterdir()):
+        if not (out / "results.json").exists() and not (out / "train").exists():
+            raise InputError(f"{out}: not a tavi run output directory; --overwrite replaces only one")
+        import shutil
+
+        shutil.rmtree(out)
     out.mkdir(parents=True, exist_ok=True)
+    task, seed = cfg.task, cfg.seed
     env = TaviEnv(task, render_mode="rgb_array")
 
     # 1. the expert demonstration
@@ -87,36 +98,36 @@ def run_main(task: str = DEFAULT_TASK, out: str | os.PathLike = "runs/default", 
     log.info("recorded %s demonstration: %d steps, success=%s", task, len(demo), demo.metadata["success"])
 
     # 2. the image encoder (TAVI loss) on the task's demonstrations
-    enc_kwargs = {"demos": 4, "steps": 30} if quick else {}
+    enc_kwargs = QUICK_ENCODER if config.quick else {}
     enc = train_command(task, "image", "tavi", out=out / "encoders" / "image_tavi.pt", seed=seed,
-                        root=out / "encoders", progress=progress, **enc_kwargs)
+                        root=out / "encoders", progress=config.progress, **enc_kwargs)
     t_enc = time.perf_counter() - t0
 
     # 3. online residual RL with the OT reward
-    cfg = TrainConfig(task=task, steps=n_steps, seed=seed, image_encoder=enc["path"], agent=agent_cfg,
-                      video_every=0 if quick else 25, **learner)
-    trainer = train_tavi(cfg, out / "train", progress=progress)
+    cfg = replace(cfg, image_encoder=str(enc["path"]))
+    trainer = train_tavi(cfg, out / "train", progress=config.progress)
     t_train = time.perf_counter() - t0 - t_enc
 
-    # 4. evaluation at the 10 evaluation placements: TAVI against its open-loop base policy
-    policy = ResidualPolicy(out / "train")
-    eval_env = TaviEnv(task, image_size=cfg.image_size, render_mode="rgb_array")
+    # 4. evaluation at the 10 evaluation placements: the trained policy against its open-loop base policy
+    policy = load_policy(out / "train")
+    eval_env = TaviEnv(trainer.task, image_size=cfg.image_size, render_mode="rgb_array")
     tavi_res, eps = evaluate(eval_env, policy, placements="eval", seed=seed, video_episodes=2)
     videos = [str(write_video(ep.frames, out / "eval" / f"tavi_{i:02d}.mp4")) for i, ep in enumerate(eps[:2])]
-    fast = TaviEnv(task, render_image=False)
+    fast = TaviEnv(trainer.task, render_image=False)
     base_res, _ = evaluate(fast, OpenLoopPolicy(demo.actions), placements="eval", seed=seed)
     for e in (env, eval_env, fast):
         e.close()
 
     wall = time.perf_counter() - t0
     results = {
-        "task": task, "method": "tavi", "learner": cfg.learner, "seed": seed, "quick": quick,
+        "task": task, "method": cfg.method, "learner": cfg.learner, "variation": cfg.variation,
+        "policy_inputs": list(cfg.inputs), "reward_features": cfg.reward, "seed": seed, "quick": config.quick,
         "success_rate": tavi_res.success_rate, "base_success_rate": base_res.success_rate,
         "successes": tavi_res.successes, "base_successes": base_res.successes, "episodes": tavi_res.episodes,
         "env_steps": trainer.global_step, "train_episodes": trainer.episode,
         "train_success_last20": float(np.mean([h["success"] for h in trainer.history[-20:]])),
-        "encoder": enc["path"], "wall_s": round(wall, 1), "encoder_s": round(t_enc, 1),
-        "train_s": round(t_train, 1), "train_config": cfg.to_dict(),
+        "encoder": os.path.relpath(enc["path"], out), "wall_s": round(wall, 1), "encoder_s": round(t_enc, 1),
+        "train_s": round(t_train, 1), "train_config": trainer.config.to_dict(),
         "per_episode": {"tavi": tavi_res.per_episode, "openloop": base_res.per_episode},
     }
     write_json(results, out / "results.json")
@@ -130,6 +141,9 @@ def run_main(task: str = DEFAULT_TASK, out: str | os.PathLike = "runs/default", 
 
 def demo_actions(task: str, seed: int = 0) -> np.ndarray:
     """Actions of the nominal expert demonstration, recorded on the fly (no images needed)."""
+    from .data import record_demo
+    from .envs import TaviEnv
+
     env = TaviEnv(task, render_image=False)
     demo, _ = record_demo(env, seed=seed)
     env.close()

@@ -3,57 +3,15 @@
 from __future__ import annotations
 
 import logging
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass
 
 import numpy as np
 
 from ..envs import TaviEnv
+from ..envs.rollout import Episode, Policy, run_episode
 from ..tasks import Placement
-from .policies import Policy
 
 log = logging.getLogger(__name__)
-
-
-@dataclass
-class Episode:
-    """One rollout. ``frames`` are only kept when asked for (videos)."""
-
-    placement: Placement
-    success: bool
-    steps: int
-    observations: list[dict] = field(default_factory=list, repr=False)
-    actions: list[np.ndarray] = field(default_factory=list, repr=False)
-    frames: list[np.ndarray] = field(default_factory=list, repr=False)
-
-
-def run_episode(
-    env: TaviEnv,
-    policy: Policy,
-    placement: Placement | None = None,
-    seed: int | None = None,
-    record: bool = False,
-    video: bool = False,
-) -> Episode:
-    """Roll ``policy`` out for one full episode; success is the task's test at the last step."""
-    obs, info = env.reset(seed=seed, options={"placement": placement})
-    policy.reset(info["placement"])
-    ep = Episode(placement=info["requested_placement"], success=False, steps=0)
-    if record:
-        ep.observations.append(obs)
-    if video:
-        ep.frames.append(env.render())
-    truncated, step = False, 0
-    while not truncated:
-        action = policy.act(obs, step)
-        obs, _, _, truncated, info = env.step(action)
-        step += 1
-        if record:
-            ep.observations.append(obs)
-            ep.actions.append(env.target)
-        if video:
-            ep.frames.append(env.render())
-    ep.success, ep.steps = bool(info["success"]), step
-    return ep
 
 
 @dataclass

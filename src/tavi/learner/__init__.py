@@ -1,1 +1,2 @@
-"""Online residual RL: the residual action, the DrQ-v2 (DDPG) learner, its replay buffer."""
+"""Online residual RL: the agent interface, the learner-agnostic trainer, the learners (DrQ-v2, held offset, two
+level), the residual action and the policy inputs."""

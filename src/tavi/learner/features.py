@@ -2,7 +2,10 @@
 
 Each input block can be switched off, which is how the paper's baselines are made: AVI (no tactile input) drops
 ``tactile``, "tactile only" drops ``image``. Normalisation statistics (per-dimension mean and std) are computed once
-from the expert demonstration's frames and then frozen; they are saved with the run.
+from the expert demonstration's frames and then frozen; they are saved with the run. The demonstration alone
+under-states how far other episodes move (learner-audit B1: joints the residual moves have a demo std of a few
+milliradians, pads the demo never touched a std of 2e-4 N), so each dimension's std has a floor tied to its
+physical scale (:func:`physical_std_floors`).
 """
 
 from __future__ import annotations
@@ -16,6 +19,24 @@ POLICY_INPUTS = ("image", "tactile", "proprio", "base")
 #: Optional extra block: the image features of the episode's first frame (where the object was before the hand
 #: reached it and occluded it).
 OPTIONAL_INPUTS = ("start",)
+
+
+#: Std floors of physical quantities: a rotation (quaternion components), and the per-pad force sums (N).
+QUAT_STD_FLOOR = 0.05
+PAD_FORCE_STD_FLOOR = 0.5
+
+
+def physical_std_floors(task_config, tactile_encoded: bool = False) -> dict[str, np.ndarray]:
+    """Per-dimension std floors of the proprio (16 hand joints, rad; wrist position, m; quaternion), base (23-d
+    action) and, for the raw per-pad force sums, tactile (45,) blocks: a joint or wrist coordinate at least the
+    residual's offset scale (a full-scale offset then reads about one std), a quaternion component 0.05, a pad's
+    force sum 0.5 N. Learned (encoder) features have no physical scale and get none."""
+    hand, arm = float(task_config.hand_offset_scale), float(task_config.arm_offset_scale)
+    pose = np.concatenate([np.full(16, hand), np.full(3, arm), np.full(4, QUAT_STD_FLOOR)])
+    out = {"proprio": pose, "base": pose.copy()}
+    if not tactile_encoded:
+        out["tactile"] = np.full(45, PAD_FORCE_STD_FLOOR)
+    return out
 
 
 class FeatureEncoder(Protocol):
@@ -83,25 +104,46 @@ class FeatureExtractor:
             out["base"] = np.asarray(base, dtype=np.float32)
         return out
 
-    def fit(self, blocks: dict[str, np.ndarray], image_features: np.ndarray | None = None) -> None:
+    def fit(self, blocks: dict[str, np.ndarray], image_features: np.ndarray | None = None,
+            floors: dict[str, np.ndarray] | None = None) -> None:
         """Freeze per-dimension normalisation stats from N samples of each block (the demonstration's frames).
 
         A dimension that hardly moves in those frames (the wrist's x in a demo that only moves up and down) gets
-        the std floor of a tenth of its block's median std, so that other episodes do not land at the clip.
+        the std floor of a tenth of its block's median std and, where ``floors`` gives one for its block (D,), of
+        its physical scale, so that other episodes do not land at the clip.
         The ``start`` block lives in the image feature space and is constant within an episode, so it uses the
         statistics of the demonstration's image features (``image_features``, else the ``image`` block).
         """
-        def stats(v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        floors = floors or {}
+
+        def stats(v: np.ndarray, physical=None) -> tuple[np.ndarray, np.ndarray]:
             std = v.std(0)
             floor = max(0.1 * float(np.median(std)), 1e-3 * (float(np.abs(v).mean()) + 1e-6))
-            return v.mean(0), np.maximum(std, floor)
+            std = np.maximum(std, floor)
+            if physical is not None:
+                physical = np.asarray(physical, np.float64)
+                if physical.shape != std.shape:
+                    raise ValueError(f"std floor of shape {physical.shape} for a block of {std.shape[0]} dims")
+                std = np.maximum(std, physical)
+            return v.mean(0), std.astype(np.float32)
 
-        self.stats = {k: stats(v) for k, v in blocks.items() if k != "start"}
+        self.stats = {k: stats(v, floors.get(k)) for k, v in blocks.items() if k != "start"}
         if "start" in blocks:
             src = image_features if image_features is not None else blocks.get("image")
             if src is None:
                 raise ValueError("the start block needs the demonstration's image features")
             self.stats["start"] = stats(np.asarray(src, dtype=np.float32))
+
+    def step_vector(self, obs: dict, base: np.ndarray, t: int, start_feats=None):
+        """Normalised policy input (dim,) of one observation at step ``t`` (the base action ``base`` (23,));
+        ``start_feats`` carries the episode's first image features (set at t = 0). Returns (vector, this image's
+        features or None, start_feats)."""
+        img = self.image_features(obs["image"][None]) if self.image_encoder is not None else None
+        if t == 0:
+            start_feats = img
+        blk = self.blocks(None, obs["tactile"][None], obs["hand_joints"][None], obs["arm_pose"][None],
+                          np.asarray(base)[None], img, start_feats)
+        return self.vector(blk)[0], (img[0] if img is not None else None), start_feats
 
     def block_slice(self, name: str) -> slice:
         """Where block ``name`` lies in :meth:`vector`'s output (needs the fitted stats)."""

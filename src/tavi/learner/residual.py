@@ -20,6 +20,13 @@ import numpy as np
 
 from ..tasks.base import ACTION_DIM
 
+#: The action layout (23,): hand joint targets (rad), wrist position (m), wrist orientation quaternion (w, x, y, z).
+#: Offsets use the same dims except the rotation, a rotation vector in dims 19-21 (dim 22 unused).
+HAND_DIMS = slice(0, 16)
+ARM_POS_DIMS = slice(16, 19)
+ARM_ROT_DIMS = slice(19, 22)
+ARM_DIMS = slice(16, 22)
+
 
 def quat_mul(q1: np.ndarray, q2: np.ndarray) -> np.ndarray:
     w1, x1, y1, z1 = q1

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 
-_FIELDS = ("obs", "next_obs", "action", "act_scale", "next_act_scale", "reward", "mc_return", "terminal", "last")
+_FIELDS = ("obs", "next_obs", "action", "act_scale", "next_act_scale", "reward", "terminal", "last")
 
 
 class ReplayBuffer:
@@ -13,9 +13,7 @@ class ReplayBuffer:
 
     Each transition stores ``obs``, the executed ``action`` (actor units), ``reward``, ``next_obs``, whether the
     episode *terminated* at that step (no bootstrapping) and whether it is the episode's last step. n-step
-    samples never cross an episode end nor the oldest/newest seam of the ring. Each transition also keeps its
-    Monte-Carlo return (the discounted reward sum to the episode's end); for an episode that was truncated rather
-    than terminated that sum is not a return of the task, and ``-inf`` is stored instead.
+    samples never cross an episode end nor the oldest/newest seam of the ring.
     """
 
     def __init__(self, obs_dim: int, action_dim: int, capacity: int, nstep: int, discount: float):
@@ -29,7 +27,6 @@ class ReplayBuffer:
         self.act_scale = np.ones((capacity, action_dim), np.float32)
         self.next_act_scale = np.ones((capacity, action_dim), np.float32)
         self.reward = np.zeros(capacity, np.float32)
-        self.mc_return = np.zeros(capacity, np.float32)
         self.terminal = np.zeros(capacity, bool)
         self.last = np.zeros(capacity, bool)
         self.ptr, self.size = 0, 0
@@ -58,20 +55,15 @@ class ReplayBuffer:
             raise ValueError(f"act_scale must have shape {(T + 1, actions.shape[1])}, got {act_scale.shape}")
         self.act_scale[idx], self.next_act_scale[idx] = act_scale[:-1], act_scale[1:]
         self.action[idx], self.reward[idx] = actions, rewards
-        g, mc = 0.0, np.empty(T)
-        for t in range(T - 1, -1, -1):
-            g = float(rewards[t]) + self.discount * g
-            mc[t] = g
-        self.mc_return[idx] = mc if terminated else -np.inf
         self.terminal[idx], self.last[idx] = False, False
         self.terminal[idx[-1]] = terminated
         self.last[idx[-1]] = True
         self.ptr = int((self.ptr + T) % self.capacity)
         self.size = min(self.size + T, self.capacity)
 
-    def sample(self, batch_size: int, rng: np.random.Generator) -> dict[str, np.ndarray]:
-        """n-step batch: obs, action, reward (discounted n-step sum), discount (γ^n, 0 after termination),
-        next_obs (the observation n steps later, or at the episode end)."""
+    def sample(self, batch_size: int, rng: np.random.Generator, reward_scale: float = 1.0) -> dict[str, np.ndarray]:
+        """n-step batch: obs, action, reward (discounted n-step sum, times ``reward_scale``), discount (γ^n, 0
+        after termination), next_obs (the observation n steps later, or at the episode end)."""
         if self.size == 0:
             raise ValueError("cannot sample from an empty replay buffer")
         start = (self.ptr - self.size) % self.capacity
@@ -92,10 +84,9 @@ class ReplayBuffer:
         return {
             "obs": self.obs[i],
             "action": self.action[i],
-            "reward": ret.astype(np.float32),
+            "reward": (ret * reward_scale).astype(np.float32),
             "discount": disc.astype(np.float32),
             "next_obs": self.next_obs[end],
-            "mc_return": self.mc_return[i],
             "act_scale": self.act_scale[i],
             "next_act_scale": self.next_act_scale[end],
         }
@@ -106,10 +97,8 @@ class ReplayBuffer:
 
     def load_state_dict(self, s: dict) -> None:
         for k in _FIELDS:
-            if k not in s and k == "mc_return":  # checkpoints written before MC returns were kept
-                s = {**s, k: np.full_like(self.mc_return, -np.inf)}
-            if k not in s and k in ("act_scale", "next_act_scale"):  # ... or before time-varying masks
-                s = {**s, k: np.ones_like(getattr(self, k))}
+            if k not in s:
+                raise ValueError(f"replay buffer state has no field {k!r}")
             if getattr(self, k).shape != s[k].shape:
                 raise ValueError(f"replay buffer field {k!r} has shape {s[k].shape}, expected {getattr(self, k).shape}")
             setattr(self, k, s[k].copy())

@@ -1,85 +1,24 @@
-"""DrQ-v2's learner (DDPG with clipped double Q, n-step returns, scheduled exploration noise) on feature inputs.
+"""DrQ-v2's learner (DDPG with clipped double Q, n-step returns, scheduled exploration noise) on feature vectors.
 
 TAVI keeps its encoders frozen, so the learner works on cached feature vectors: no image augmentation and no
-encoder in the update (the paper's random-resized-crop augmentation is applied, if at all, when features are
-computed; see the train loop). The residual's offset mask is applied *inside* the actor, so the actions that the
-critic learns on, and that the actor's loss differentiates through, are the executed ones.
-
-Defaults are the paper's hyperparameters (Appendix): Adam 1e-4, exploration std 0.1 (clip 0.3), τ 0.01, actor
-updated every 4 env steps, critic every 2, target every 4, batch 256, buffer 150 000, n-step 3, discount 0.99.
+encoder in the update. The residual's offset mask is applied *inside* the actor, so the actions that the critic
+learns on, and that the actor's loss differentiates through, are the executed ones. The agent owns its replay
+buffer (:mod:`.replay`), filled one episode at a time when the episode's OT rewards are known.
 """
 
 from __future__ import annotations
 
 import copy
 import math
-from dataclasses import asdict, dataclass
 
 import numpy as np
 import torch
 from torch import nn
 
-from .._device import pick_device
-
-
-@dataclass(frozen=True)
-class DrQv2Config:
-    lr: float = 1e-4
-    hidden_dim: int = 256
-    feature_dim: int = 64
-    batch_size: int = 256
-    buffer_size: int = 150_000
-    nstep: int = 3
-    discount: float = 0.99
-    tau: float = 0.01
-    critic_every: int = 2
-    actor_every: int = 4
-    target_every: int = 4
-    std_start: float = 0.1
-    std_end: float = 0.1
-    std_steps: int = 1
-    std_clip: float = 0.3
-    seed_steps: int = 1000  # no updates before this many env steps
-    ou_steps: int = 1000  # OU noise replaces the actor's output for the first exploration steps
-    ou_sigma: float = 0.8
-    ou_theta: float = 0.15
-    ou_dt: float = 0.01
-    # Steps an exploration-noise sample is held before a fresh one is drawn. 1 (DrQ-v2): fresh noise every step.
-    # Longer holds explore temporally consistent offsets (a shifted grasp), which i.i.d. noise averages away.
-    noise_hold: int = 1
-    # Critic target max(n-step TD target, Monte-Carlo return of the stored episode), as in MCAC (Wilcox et al.
-    # 2022): the behaviour policy's return is a lower bound of the optimal value, and it carries a reward that
-    # only comes at the end of the episode back to its first steps at once. Needs terminated episodes.
-    mc_target: bool = False
-    # Residual-policy-learning practice (Silver et al. 2018): the actor's last layer starts at zero, so the first
-    # policy *is* the base policy, and the actor is not updated before ``actor_burnin_steps`` env steps, so that it
-    # only follows a critic that has seen some data.
-    actor_zero_init: bool = False
-    actor_burnin_steps: int = 0
-    # Weight of a penalty on the actor's mean offset (actor units, squared, mean over the masked dims), against a
-    # Q term normalised by its mean magnitude as in TD3+BC: the residual stays near the base policy unless the
-    # critic's gain outweighs it. 0 (DrQ-v2): no penalty.
-    residual_penalty: float = 0.0
-    # Weight of a self-imitation term (Oh et al. 2018, SIL) in the actor's loss: the actor's mean is pulled towards
-    # stored actions whose episode's Monte-Carlo return beat the critic's value of the actor's own action,
-    # weighted by that margin (normalised like the Q term). It makes the few, rare successes of the first episodes
-    # teach the actor directly instead of only through the critic's gradient. Needs ``mc_target``'s stored
-    # returns (finite-horizon episodes). 0 (DrQ-v2): off.
-    self_imitation: float = 0.0
-
-    def __post_init__(self):
-        if self.noise_hold < 1:
-            raise ValueError(f"noise_hold must be >= 1 step, got {self.noise_hold}")
-        if self.self_imitation < 0 or self.residual_penalty < 0:
-            raise ValueError("self_imitation and residual_penalty must be >= 0")
-
-    def std(self, step: int) -> float:
-        """Linear schedule from ``std_start`` to ``std_end`` over ``std_steps`` env steps."""
-        w = min(max(step / max(self.std_steps, 1), 0.0), 1.0)
-        return self.std_start + w * (self.std_end - self.std_start)
-
-    def to_dict(self) -> dict:
-        return asdict(self)
+from ..._device import pick_device
+from ..agent import EpisodeStart, RewardScale
+from .config import DrQv2Config
+from .replay import ReplayBuffer
 
 
 def _init(m: nn.Module) -> None:
@@ -156,33 +95,42 @@ class OUNoise:
 
 
 class DrQv2Agent:
-    """The learner. Actions are in actor units, [-1, 1]^action_dim, zero on masked dims."""
+    """The per-step learner (the paper's). Actions are in actor units, [-1, 1]^action_dim, zero on masked dims.
 
-    per_step_updates = True
+    Args:
+        obs_dim: policy input length; action_dim: 23 in TAVI (any size for :mod:`tavi.learner.gym_train`).
+        mask: (action_dim,) 0/1 dims the actor moves (default: all).
+        capacity: replay buffer size (default ``config.buffer_size``).
+        reward_scale: the run's OT reward scale, applied to sampled rewards (None: rewards as they are).
+    """
 
     def __init__(self, obs_dim: int, action_dim: int, config: DrQv2Config = DrQv2Config(),
-                 mask: np.ndarray | None = None, device: str | None = None, seed: int = 0):
-        self.config = config
+                 mask: np.ndarray | None = None, device: str | None = None, seed: int = 0,
+                 capacity: int | None = None, with_buffer: bool = True, reward_scale: RewardScale | None = None):
+        self.config = c = config
         self.device = pick_device(device)
         self.obs_dim, self.action_dim = obs_dim, action_dim
         torch.manual_seed(seed)
         m = torch.ones(action_dim) if mask is None else torch.as_tensor(np.asarray(mask, np.float32))
         if m.shape != (action_dim,):
             raise ValueError(f"mask must have shape ({action_dim},), got {tuple(m.shape)}")
-        c = config
         self.actor = Actor(obs_dim, action_dim, c.feature_dim, c.hidden_dim, m).to(self.device)
-        if c.actor_zero_init:
-            last = self.actor.policy[-1]
-            nn.init.zeros_(last.weight)
-            nn.init.zeros_(last.bias)
         self.critic = Critic(obs_dim, action_dim, c.feature_dim, c.hidden_dim).to(self.device)
         self.critic_target = copy.deepcopy(self.critic)
         self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=c.lr)
         self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=c.lr)
         self.rng = np.random.default_rng(seed)
+        self.replay_rng = np.random.default_rng(seed + 1)
         self.ou = OUNoise(action_dim, c.ou_sigma, c.ou_theta, c.ou_dt, self.rng)
-        self.mask_np = m.numpy().astype(np.float64)
-        self.held_noise, self.held_age = np.zeros(action_dim), 0
+        self.mask = m.numpy().astype(np.float64)
+        self.buffer = ReplayBuffer(obs_dim, action_dim, capacity or c.buffer_size, c.nstep, c.discount) \
+            if with_buffer else None
+        self.reward_scale = reward_scale
+        self._episode: dict[str, list] = {}
+
+    @property
+    def mask_np(self) -> np.ndarray:
+        return self.mask
 
     # ------------------------------------------------------------------------------------------------- acting
     def _tensor(self, x) -> torch.Tensor:
@@ -200,34 +148,63 @@ class DrQv2Agent:
         if eval_mode:
             return self.actor(o)[0].cpu().numpy().astype(np.float64)
         if step < self.config.ou_steps:  # early exploration: OU noise replaces the actor (as in the reference)
-            return np.clip(self.ou(), -1.0, 1.0) * self.mask_np
-        if self.config.noise_hold == 1:
-            return self.actor.sample(o, self.config.std(step), None)[0].cpu().numpy().astype(np.float64)
-        if self.held_age % self.config.noise_hold == 0:
-            self.held_noise = self.rng.normal(size=self.action_dim) * self.config.std(step)
-        self.held_age += 1
-        mu = self.actor(o)[0].cpu().numpy().astype(np.float64)
-        return np.clip(mu + self.held_noise, -1.0, 1.0) * self.mask_np
+            return np.clip(self.ou(), -1.0, 1.0) * self.mask
+        return self.actor.sample(o, self.config.std(step), None)[0].cpu().numpy().astype(np.float64)
 
-    def episode_start(self) -> None:
+    def episode_start(self, start: EpisodeStart | None = None, train: bool = True) -> None:
         self.ou.reset()
-        self.held_age = 0
+        self._episode = {"vec": [], "action": [], "scale": []}
+        if start is not None:
+            self._episode["vec"].append(np.asarray(start.vec, np.float32))
 
-    def end_episode(self, episode_return: float) -> dict[str, float]:
-        """Nothing to do: DrQ-v2 learns from the replay buffer at every step."""
+    def observe(self, vec: np.ndarray, executed: np.ndarray, next_vec: np.ndarray, scale: np.ndarray,
+                next_scale: np.ndarray) -> None:
+        """One executed step: the offset in actor units that was executed after clipping (the critic learns on
+        it), the mask multipliers at this and the next observation."""
+        ep = self._episode
+        if not ep.get("vec"):
+            ep["vec"] = [np.asarray(vec, np.float32)]
+        if not ep["scale"]:
+            ep["scale"].append(np.asarray(scale, np.float32))
+        ep["action"].append(np.asarray(executed, np.float32) * (self.mask > 0))
+        ep["vec"].append(np.asarray(next_vec, np.float32))
+        ep["scale"].append(np.asarray(next_scale, np.float32))
+
+    def end_episode(self, rewards: np.ndarray) -> dict[str, float]:
+        """The episode's raw OT rewards (T,): the episode enters the replay buffer (raw rewards; scaled when
+        sampled with the run's reward scale)."""
+        ep = self._episode
+        rewards = np.asarray(rewards, np.float64)
+        if self.buffer is None:
+            raise ValueError("this DrQ-v2 agent was loaded to act only: it has no replay buffer")
+        if len(ep.get("action", [])) != len(rewards):
+            raise ValueError(f"end_episode got {len(rewards)} rewards for {len(ep.get('action', []))} observed steps")
+        self.buffer.add_episode(np.stack(ep["vec"]), np.stack(ep["action"]), rewards,
+                                terminated=self.config.terminal_at_end, act_scale=np.stack(ep["scale"]))
+        self._episode = {}
         return {}
 
     # ------------------------------------------------------------------------------------------------ updates
-    def update(self, batch: dict[str, np.ndarray], step: int) -> dict[str, float]:
-        """One learner step at env step ``step``: critic every ``critic_every``, actor every ``actor_every``,
-        soft target update every ``target_every`` steps."""
+    def update(self, step: int) -> dict[str, float]:
+        """A learner step at env step ``step`` once ``seed_steps`` steps were taken and the buffer holds a batch."""
+        c = self.config
+        if self.buffer is None or step < c.seed_steps or len(self.buffer) < c.batch_size:
+            return {}
+        if step % c.critic_every and step % c.actor_every and step % c.target_every:
+            return {}
+        return self.learn(self.buffer.sample(c.batch_size, self.replay_rng,
+                                             1.0 if self.reward_scale is None else self.reward_scale.value), step)
+
+    def learn(self, batch: dict[str, np.ndarray], step: int) -> dict[str, float]:
+        """One learner step on ``batch`` at env step ``step``: critic every ``critic_every``, actor every
+        ``actor_every``, soft target update every ``target_every`` steps."""
         c, metrics = self.config, {}
         if step % c.critic_every and step % c.actor_every and step % c.target_every:
             return metrics
         b = {k: self._tensor(v) for k, v in batch.items()}
         if step % c.critic_every == 0:
             metrics.update(self.update_critic(b, step))
-        if step % c.actor_every == 0 and step >= c.actor_burnin_steps:
+        if step % c.actor_every == 0:
             metrics.update(self.update_actor(b, step))
         if step % c.target_every == 0:
             self.soft_update_target()
@@ -239,10 +216,7 @@ class DrQv2Agent:
             a_next = self.actor.sample(b["next_obs"], self.config.std(step), self.config.std_clip,
                                        b.get("next_act_scale"))
             q1, q2 = self.critic_target(b["next_obs"], a_next)
-            target = b["reward"][:, None] + b["discount"][:, None] * torch.min(q1, q2)
-            if self.config.mc_target:
-                target = torch.maximum(target, b["mc_return"][:, None])
-            return target
+            return b["reward"][:, None] + b["discount"][:, None] * torch.min(q1, q2)
 
     def update_critic(self, b: dict[str, torch.Tensor], step: int) -> dict[str, float]:
         target = self.critic_target_value(b, step)
@@ -256,29 +230,11 @@ class DrQv2Agent:
     def update_actor(self, b: dict[str, torch.Tensor], step: int) -> dict[str, float]:
         c = self.config
         a = self.actor.sample(b["obs"], c.std(step), c.std_clip, b.get("act_scale"))
-        q = torch.min(*self.critic(b["obs"], a))
-        metrics = {}
-        if c.residual_penalty > 0 or c.self_imitation > 0:
-            q_scale = q.abs().mean().detach().clamp(min=1e-6)
-            n_dims = self.actor.mask.sum().clamp(min=1.0)
-            mu = self.actor(b["obs"], b.get("act_scale"))
-            loss = -q.mean() / q_scale
-            if c.residual_penalty > 0:
-                loss = loss + c.residual_penalty * (mu ** 2).sum(-1).mean() / n_dims
-            if c.self_imitation > 0:
-                with torch.no_grad():
-                    value = torch.min(*self.critic(b["obs"], mu))[:, 0]
-                    # -inf returns (truncated episodes) give a zero weight
-                    weight = torch.nan_to_num((b["mc_return"] - value).clamp(min=0.0), posinf=0.0) / q_scale
-                sil = (weight * ((mu - b["action"]) ** 2).sum(-1)).mean() / n_dims
-                loss = loss + c.self_imitation * sil
-                metrics = {"sil_loss": sil.item(), "sil_fraction": (weight > 0).float().mean().item()}
-        else:
-            loss = -q.mean()
+        loss = -torch.min(*self.critic(b["obs"], a)).mean()
         self.actor_opt.zero_grad(set_to_none=True)
         loss.backward()
         self.actor_opt.step()
-        return {"actor_loss": loss.item(), **metrics}
+        return {"actor_loss": loss.item()}
 
     @torch.no_grad()
     def soft_update_target(self) -> None:
@@ -288,13 +244,14 @@ class DrQv2Agent:
 
     # ----------------------------------------------------------------------------------------------- state
     def state_dict(self) -> dict:
-        """A snapshot (deep copy) of everything needed to resume: networks, optimisers, RNG states."""
+        """A snapshot (deep copy) of everything needed to resume: networks, optimisers, buffer, RNG states."""
         return copy.deepcopy({
             "actor": self.actor.state_dict(), "critic": self.critic.state_dict(),
             "critic_target": self.critic_target.state_dict(), "actor_opt": self.actor_opt.state_dict(),
             "critic_opt": self.critic_opt.state_dict(), "rng": self.rng.bit_generator.state,
-            "ou": self.ou.x.copy(), "held_noise": self.held_noise.copy(), "held_age": self.held_age,
-            "torch_rng": torch.get_rng_state(), "config": self.config.to_dict(),
+            "replay_rng": self.replay_rng.bit_generator.state, "ou": self.ou.x.copy(),
+            "torch_rng": torch.get_rng_state(),
+            "buffer": None if self.buffer is None else self.buffer.state_dict(), "config": self.config.to_dict(),
         })
 
     def load_state_dict(self, s: dict) -> None:
@@ -304,7 +261,20 @@ class DrQv2Agent:
         self.actor_opt.load_state_dict(s["actor_opt"])
         self.critic_opt.load_state_dict(s["critic_opt"])
         self.rng.bit_generator.state = s["rng"]
+        self.replay_rng.bit_generator.state = s["replay_rng"]
         self.ou.x = np.asarray(s["ou"]).copy()
-        self.held_noise = np.asarray(s.get("held_noise", np.zeros(self.action_dim))).copy()
-        self.held_age = int(s.get("held_age", 0))
+        if self.buffer is not None and s.get("buffer") is not None:
+            self.buffer.load_state_dict(s["buffer"])
         torch.set_rng_state(s["torch_rng"])
+
+    def policy_state(self) -> dict:
+        """What acting needs: the actor's weights and shape, the mask."""
+        return {"obs_dim": self.obs_dim, "action_dim": self.action_dim, "config": self.config.to_dict(),
+                "mask": self.mask.tolist(), "actor": copy.deepcopy(self.actor.state_dict())}
+
+    @classmethod
+    def from_policy_state(cls, s: dict, device: str | None = None) -> "DrQv2Agent":
+        agent = cls(int(s["obs_dim"]), int(s["action_dim"]), DrQv2Config(**s["config"]), mask=np.asarray(s["mask"]),
+                    device=device, with_buffer=False)
+        agent.actor.load_state_dict(s["actor"])
+        return agent

@@ -1,0 +1,197 @@
+"""The settings of one online training run (saved as ``config.json`` in the run directory).
+
+Defaults are stated once, here. Encoder paths are stored relative to the run directory, so that a run directory can
+be moved with the encoders beside it.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import asdict, dataclass, field, fields
+from pathlib import Path
+from typing import Literal
+
+from ..tasks import DEFAULT_TASK, TASK_NAMES
+from .drqv2.config import DrQv2Config
+from .features import OPTIONAL_INPUTS, POLICY_INPUTS
+from .held_offset.config import HeldOffsetConfig
+
+REWARD_FEATURES = ("image", "tactile", "image+tactile")
+ARM_OFFSET_WINDOWS = ("episode", "reach")
+VARIATIONS = ("full", "physics")
+#: method -> (policy inputs, reward features). ``tavi``: the paper's method (image + tactile + proprio + base
+#: inputs, image OT reward); ``avi``: no tactile input to the policy (paper Table I); ``tactile_only``: tactile
+#: features for both the policy and the reward; ``image_tactile_reward``: OT reward on image and tactile features
+#: concatenated per step.
+METHODS = {
+    "tavi": (("image", "tactile", "proprio", "base"), "image"),
+    "avi": (("image", "proprio", "base"), "image"),
+    "tactile_only": (("tactile", "proprio", "base"), "tactile"),
+    "image_tactile_reward": (("image", "tactile", "proprio", "base"), "image+tactile"),
+}
+LEARNER_NAMES = ("drqv2", "held_offset", "two_level")
+CONFIG_FILE = "config.json"
+
+
+@dataclass
+class TrainConfig:
+    """The settings of one training run (``config.json``).
+
+    Attributes:
+        task: a registered task name.
+        steps: env-step budget (whole episodes while the next fits).
+        seed: the run's seed (>= 0).
+        method: see :data:`METHODS`; sets ``policy_inputs`` and ``reward_features`` unless they are given.
+        learner: ``drqv2`` (per-step residual, the paper's), ``held_offset`` (one arm offset per episode) or
+            ``two_level`` (both: held offset on the arm, DrQ-v2 on the fingers).
+        variation: the task's variation regime, ``full`` or ``physics`` (hidden physics only).
+        image_encoder, tactile_encoder: encoder files (relative paths: to the run directory once saved).
+        policy_inputs: blocks of the policy input (None: the method's), a subset of image, tactile, proprio, base,
+            start.
+        reward_features: features the OT reward matches (None: the method's).
+        episode_frames, expert_frames: the last N episode frames are matched against the last K expert frames.
+        reward_reg: entropic regularisation of the OT plan (relative to the cost's maximum).
+        reward_scale_episodes: the reward scale is set from the mean |return| of this many first episodes.
+        image_size: observation image size (px).
+        video_every: a training video every N episodes (0: none).
+        residual_dims: action dims the residual may change (None: the task's offset mask).
+        arm_offset_window: arm offsets on every step (``episode``) or through the demo's reach and grasp (``reach``).
+        torch_threads: intra-op threads (0: torch's default).
+    """
+
+    task: str = DEFAULT_TASK
+    steps: int = 10_000
+    seed: int = 0
+    method: Literal["tavi", "avi", "tactile_only", "image_tactile_reward"] = "tavi"
+    learner: Literal["drqv2", "held_offset", "two_level"] = "held_offset"
+    variation: Literal["full", "physics"] = "full"
+    image_encoder: str | None = None
+    tactile_encoder: str | None = None
+    policy_inputs: tuple[str, ...] | None = None
+    reward_features: Literal["image", "tactile", "image+tactile"] | None = None
+    episode_frames: int | None = 10
+    expert_frames: int | None = 1
+    reward_reg: float = 0.05
+    reward_scale_episodes: int = 5
+    image_size: int = 84
+    video_every: int = 25
+    residual_dims: tuple[int, ...] | None = None
+    arm_offset_window: Literal["episode", "reach"] = "reach"
+    torch_threads: int = 1
+    drqv2: DrQv2Config = field(default_factory=DrQv2Config)
+    held_offset: HeldOffsetConfig = field(default_factory=HeldOffsetConfig)
+
+    def __post_init__(self):
+        if self.task not in TASK_NAMES:
+            raise ValueError(f"unknown task {self.task!r}; known tasks: {', '.join(TASK_NAMES)}")
+        if self.method not in METHODS:
+            raise ValueError(f"method must be one of {tuple(METHODS)}, got {self.method!r}")
+        if self.learner not in LEARNER_NAMES:
+            raise ValueError(f"learner must be one of {LEARNER_NAMES}, got {self.learner!r}")
+        if self.variation not in VARIATIONS:
+            raise ValueError(f"variation must be one of {VARIATIONS}, got {self.variation!r}")
+        if self.policy_inputs is not None:
+            self.policy_inputs = tuple(self.policy_inputs)
+        inputs, allowed = self.inputs, POLICY_INPUTS + OPTIONAL_INPUTS
+        if not inputs or set(inputs) - set(allowed) or len(set(inputs)) != len(inputs):
+            raise ValueError(f"policy inputs must be a non-empty subset of {allowed}, got {inputs}")
+        if self.method == "avi" and "tactile" in inputs:
+            raise ValueError("method avi has no tactile policy input; drop tactile from policy_inputs")
+        if self.method == "tactile_only" and {"image", "start"} & set(inputs):
+            raise ValueError("method tactile_only has no image policy input; drop image/start from policy_inputs")
+        if self.reward not in REWARD_FEATURES:
+            raise ValueError(f"reward_features must be one of {REWARD_FEATURES}, got {self.reward!r}")
+        if self.method == "tactile_only" and self.reward != "tactile":
+            raise ValueError("method tactile_only rewards tactile features only (reward_features tactile)")
+        for name in ("steps", "image_size", "reward_scale_episodes"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"{name} must be positive, got {getattr(self, name)}")
+        for name in ("seed", "video_every", "torch_threads"):
+            if getattr(self, name) < 0:
+                raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
+        for name in ("episode_frames", "expert_frames"):
+            if getattr(self, name) is not None and getattr(self, name) < 1:
+                raise ValueError(f"{name} must be >= 1 (or None: all frames), got {getattr(self, name)}")
+        if not self.reward_reg > 0:
+            raise ValueError(f"reward_reg must be > 0, got {self.reward_reg}")
+        if self.arm_offset_window not in ARM_OFFSET_WINDOWS:
+            raise ValueError(f"arm_offset_window must be one of {ARM_OFFSET_WINDOWS}, got {self.arm_offset_window!r}")
+        if self.residual_dims is not None:
+            self.residual_dims = tuple(int(d) for d in self.residual_dims)
+            if not self.residual_dims or any(not 0 <= d < 22 for d in self.residual_dims):
+                raise ValueError(f"residual_dims must be action dims in [0, 22), got {self.residual_dims}")
+        if isinstance(self.drqv2, dict):
+            self.drqv2 = DrQv2Config(**self.drqv2)
+        if isinstance(self.held_offset, dict):
+            self.held_offset = HeldOffsetConfig(**self.held_offset)
+
+    @property
+    def inputs(self) -> tuple[str, ...]:
+        """The policy inputs: ``policy_inputs``, or the method's."""
+        return METHODS[self.method][0] if self.policy_inputs is None else tuple(self.policy_inputs)
+
+    @property
+    def reward(self) -> str:
+        """The reward features: ``reward_features``, or the method's."""
+        return METHODS[self.method][1] if self.reward_features is None else self.reward_features
+
+    @property
+    def needs_image_encoder(self) -> bool:
+        return "image" in self.reward.split("+") or bool({"image", "start"} & set(self.inputs))
+
+    def check_files(self, base: str | os.PathLike | None = None) -> None:
+        """An image encoder is given where the inputs or reward need one, and the encoder files exist (relative
+        paths against ``base``)."""
+        if self.needs_image_encoder and not self.image_encoder:
+            raise ValueError("an image encoder (path) is required for image policy inputs or an image reward")
+        for name in ("image_encoder", "tactile_encoder"):
+            p = getattr(self, name)
+            if p and not resolve(p, base).is_file():
+                raise ValueError(f"{name}: encoder file not found: {resolve(p, base)}")
+
+    def to_dict(self) -> dict:
+        d = asdict(self)
+        d["policy_inputs"] = list(self.inputs)
+        d["reward_features"] = self.reward
+        d["residual_dims"] = None if self.residual_dims is None else list(self.residual_dims)
+        return d
+
+    @classmethod
+    def from_dict(cls, d: dict, source: str = "config") -> "TrainConfig":
+        """Settings from a dict (a saved ``config.json``): unknown or removed settings are errors naming
+        ``source``."""
+        if not isinstance(d, dict):
+            raise ValueError(f"{source}: expected a JSON object of training settings")
+        d = dict(d)
+        for key, sub in (("drqv2", DrQv2Config), ("held_offset", HeldOffsetConfig)):
+            part = d.get(key, {})
+            if not isinstance(part, dict):
+                raise ValueError(f"{source}: {key} must be an object of settings")
+            unknown = set(part) - {f.name for f in fields(sub)}
+            if unknown:
+                raise ValueError(f"{source}: unknown or removed {key} settings {sorted(unknown)} (this version's "
+                                 f"settings: {', '.join(f.name for f in fields(sub))})")
+            try:
+                d[key] = sub(**part)
+            except (TypeError, ValueError) as e:
+                raise ValueError(f"{source}: {e}") from None
+        unknown = set(d) - {f.name for f in fields(cls)}
+        if unknown:
+            raise ValueError(f"{source}: unknown or removed training settings {sorted(unknown)}")
+        try:
+            return cls(**d)
+        except TypeError as e:
+            raise ValueError(f"{source}: {e}") from None
+
+
+def resolve(path: str | os.PathLike, base: str | os.PathLike | None) -> Path:
+    """``path`` as given if absolute (or no base), else relative to ``base``."""
+    p = Path(path)
+    return p if p.is_absolute() or base is None else Path(os.path.normpath(Path(base) / p))
+
+
+def relative_to_run(path: str | None, run_dir: str | os.PathLike) -> str | None:
+    """``path`` (relative to the working directory or absolute) relative to ``run_dir``."""
+    if not path:
+        return path
+    return os.path.relpath(Path(path).resolve(), Path(run_dir).resolve())
