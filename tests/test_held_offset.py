@@ -3,12 +3,13 @@ import pytest
 
 from tavi.envs import TaviEnv
 from tavi.envs.scene import CameraConfig
-from tavi.learner.held_offset import _GP, HeldOffsetAgent, HeldOffsetConfig, image_change_moments
-from tavi.learner.online import TrainConfig, train_tavi
-from tavi.learner.policy import ResidualPolicy
+from tavi.learner.config import TrainConfig
+from tavi.learner.held_offset import GP as _GP
+from tavi.learner.held_offset import HeldOffsetAgent, HeldOffsetConfig, image_change_moments
+from tavi.learner.policy import load_policy
+from tavi.learner.trainer import train_tavi
 
-FAST = HeldOffsetConfig(context="features", ensemble=3, fit_steps=150, candidates=1024, seed_episodes=8,
-                        context_dims=4)
+FAST = HeldOffsetConfig(context="image_change", candidates=1024, seed_episodes=8)
 
 
 def _bandit_episode(agent, feats, latent, eval_mode=False):
@@ -18,24 +19,20 @@ def _bandit_episode(agent, feats, latent, eval_mode=False):
     return a, -float(((a[[1, 3]] - latent) ** 2).sum())
 
 
-@pytest.mark.parametrize("critic", ["ensemble", "gp", "gp-shift"])
-def test_learns_a_contextual_offset_from_feature_vectors(critic):
-    """A synthetic bandit: 12-d 'image features' are a fixed linear image of a 2-d latent (the object's offset)
-    plus noise; the return is minus the squared error of the offset. After 40 episodes (30 random) the evaluation offset
+def test_learns_a_contextual_offset_from_an_image_change_context():
+    """A synthetic bandit: the 2-d context is a fixed linear image of a 2-d latent (the object's offset) plus
+    noise; the return is minus the squared error of the offset. After 40 episodes (30 random) the evaluation offset
     follows the latent on unseen contexts, which the base policy (offset 0) does not."""
     rng = np.random.default_rng(0)
-    embed = rng.normal(size=(2, 12))
+    embed = np.array([[0.8, 0.3], [-0.2, 0.6]])
     mask = np.array([0, 1, 0, 1, 0], float)
-    critic, _, kernel = critic.partition("-")
-    agent = HeldOffsetAgent(12, 5, HeldOffsetConfig(context="features", critic=critic, ensemble=2, fit_steps=100,
-                                                    hidden_dim=32, candidates=1024, seed_episodes=30, context_dims=4,
-                                                    kernel=kernel or "ard"),
+    agent = HeldOffsetAgent(12, 5, HeldOffsetConfig(context="image_change", candidates=1024, seed_episodes=30),
                             mask=mask, seed=0)
     for _ in range(40):
         z = rng.uniform(-0.8, 0.8, 2)
-        a, ret = _bandit_episode(agent, z @ embed + 0.01 * rng.normal(size=12), z)
+        a, ret = _bandit_episode(agent, z @ embed + 0.01 * rng.normal(size=2), z)
         assert a[0] == a[2] == a[4] == 0.0
-        agent.end_episode(ret)
+        agent.end_episode([ret])
     errs = []
     for _ in range(20):
         z = rng.uniform(-0.7, 0.7, 2)
@@ -47,7 +44,7 @@ def test_learns_a_contextual_offset_from_feature_vectors(critic):
 def test_offset_is_held_through_the_episode_and_scaled_per_step():
     agent = HeldOffsetAgent(4, 3, FAST, mask=np.array([1.0, 0.0, 1.0]), seed=1)
     agent.episode_start()
-    with pytest.raises(ValueError, match="set_context"):
+    with pytest.raises(ValueError, match="context is not set"):
         agent.act(np.ones(4), step=0)
     agent.set_context(np.ones(4))
     first = agent.act(np.ones(4), step=0)
@@ -59,14 +56,12 @@ def test_offset_is_held_through_the_episode_and_scaled_per_step():
     assert np.all(agent.act(np.ones(4), 0, eval_mode=True) == 0.0)  # not fitted yet: the base policy
     with pytest.raises(ValueError, match="no dims"):
         HeldOffsetAgent(4, 3, FAST, mask=np.zeros(3))
-    with pytest.raises(ValueError, match="ensemble"):
-        HeldOffsetConfig(ensemble=0)
+    with pytest.raises(ValueError, match="candidates"):
+        HeldOffsetConfig(candidates=0)
     with pytest.raises(ValueError, match="context"):
         HeldOffsetConfig(context="object_pose")
     with pytest.raises(ValueError, match="kernel"):
-        HeldOffsetConfig(kernel="matern")
-    with pytest.raises(ValueError, match="critic"):
-        HeldOffsetConfig(critic="quadratic")
+        HeldOffsetConfig(kernel="ard")  # removed: measured worse than shift/relative
 
 
 def test_shift_kernel_learns_how_the_good_offset_moves_with_the_context():
@@ -82,7 +77,7 @@ def test_shift_kernel_learns_how_the_good_offset_moves_with_the_context():
     np.testing.assert_allclose(gp.w.numpy(), M, atol=0.15)
     pulled = _GP(x, y, kernel="shift", n_ctx=2, inits=[None], prior_mean=np.zeros((2, 2)), prior_weight=1e4)
     assert np.abs(pulled.w.numpy()).max() < 0.02  # a strong prior on the shift map holds it at the prior's mean
-    ard = _GP(x, y, kernel="ard")
+    ard = _GP(x, y, kernel="relative", n_ctx=2, inits=[np.zeros((2, 2))])  # no shift map: the offset alone
     cand = rng.uniform(-1, 1, (2048, 2))
     errs = {"shift": [], "ard": []}
     for _ in range(20):
@@ -111,57 +106,63 @@ def test_image_change_moments_locate_what_moved():
         image_change_moments(img[:, :30], ref)
 
 
-@pytest.mark.parametrize("critic", ["ensemble", "gp", "gp-shift"])
-def test_state_round_trip_gives_the_same_choices(critic):
+@pytest.mark.parametrize("context", ["image_change", "table_change"])
+def test_state_round_trip_gives_the_same_choices(context):
     rng = np.random.default_rng(2)
-    critic, _, kernel = critic.partition("-")
-    cfg = HeldOffsetConfig(**{**FAST.to_dict(), "critic": critic, "kernel": kernel or "ard"})
-    agent = HeldOffsetAgent(6, 2, cfg, seed=3)
+    cfg = HeldOffsetConfig(**{**FAST.to_dict(), "context": context})
+    mask = np.zeros(23)
+    mask[16:18] = 1
+    agent = HeldOffsetAgent(6, 23, cfg, mask=mask, seed=3)
     for _ in range(10):
         agent.episode_start()
-        agent.set_context(rng.normal(size=6))
+        agent.set_context(rng.normal(size=2))
         agent.act(None, 0)
-        agent.end_episode(float(rng.normal()))
-    copy = HeldOffsetAgent(6, 2, cfg, seed=99)
+        agent.end_episode([float(rng.normal())])
+    copy = HeldOffsetAgent(6, 23, cfg, mask=mask, seed=99)
     copy.load_state_dict(agent.state_dict())
-    x = rng.normal(size=6)
-    np.testing.assert_allclose(copy.values(x, copy.candidates[:50]), agent.values(x, agent.candidates[:50]),
-                               rtol=1e-5)
-    for ag in (agent, copy):
+    acting = HeldOffsetAgent.from_policy_state(agent.policy_state())  # the fitted GP, not refitted
+    x = rng.normal(size=2)
+    for other in (copy, acting):
+        for got, want in zip(other.values(x, agent.candidates[:50]), agent.values(x, agent.candidates[:50])):
+            np.testing.assert_allclose(got, want, rtol=1e-5)
+    for ag in (agent, copy, acting):
         ag.episode_start()
         ag.set_context(x)
+    np.testing.assert_array_equal(acting.act(None, 0, eval_mode=True), agent.act(None, 0, eval_mode=True))
+    agent.episode_start()
+    agent.set_context(x)
     np.testing.assert_allclose(copy.act(None, 0), agent.act(None, 0))  # the RNG state travelled too
 
 
 def test_training_run_with_the_held_offset_learner(image_encoder, tmp_path):
     cfg = TrainConfig(task="sponge_flipping", image_encoder=image_encoder, video_every=0, learner="held_offset",
-                      arm_offset_window="reach", finite_horizon=True,
-                      held_offset=HeldOffsetConfig(seed_episodes=2, candidates=64))
+                      arm_offset_window="reach", held_offset=HeldOffsetConfig(seed_episodes=2, candidates=64))
     tr = train_tavi(cfg, tmp_path / "run", progress=False, max_episodes=2)
-    assert np.flatnonzero(tr.mask).tolist() == [16, 17]  # the arm dims of the task's mask
-    assert len(tr.agent.returns) == 2 and len(tr.agent.critics) == 1  # the GP
+    assert np.flatnonzero(tr.agent.mask).tolist() == [16, 17]  # the arm dims of the task's mask
+    assert len(tr.agent.returns) == 2 and tr.agent.gp is not None
     # the context (table_change): the object's old plus new place on the table, in units of the arm offset
     ctx, nominal = tr.agent.contexts[0], tr.task.config.nominal
     assert ctx.shape == (2,)
     moved_to = ctx * tr.task.config.arm_offset_scale - [nominal.x, nominal.y]
     assert np.abs(moved_to - tr.history[0]["placement"][:2]).max() < 0.012  # (the placement's jitter: 3 mm)
-    # executed offsets: constant on the arm during the reach, none on the fingers
-    act = tr.buffer.action[: tr.task.config.episode_length]
-    assert np.all(act[:, :16] == 0) and np.allclose(act[:10, 16:18], act[0, 16:18])
+    # the offset: constant on the arm during the reach, none on the fingers
+    pl = tr.task.config.eval_placements[0]
+    ep = tr.run_episode(train=False, placement=pl, seed=3)
+    moved = ep["actions"] - tr.demo_actions[:len(ep["actions"])]
+    assert np.all(moved[:, :16] == 0) and np.allclose(moved[:10, 16:18], moved[0, 16:18])
     resumed = train_tavi(None, tmp_path / "run", resume=True, progress=False, max_episodes=1)
     assert len(resumed.agent.returns) == 3
-    policy = ResidualPolicy(tmp_path / "run")
+    policy = load_policy(tmp_path / "run")
     obs = tr.env.reset(seed=0)[0]
     policy.reset(None)
     a0 = policy.act(obs, 0)
     assert a0.shape == (23,) and np.isfinite(a0).all()
-    with pytest.raises(ValueError, match="image or start"):
-        TrainConfig(task="sponge_flipping", image_encoder=image_encoder, learner="held_offset",
-                    policy_inputs=("proprio",), held_offset=HeldOffsetConfig(context="features"))
-    with pytest.raises(ValueError, match="dims 16 and 17"):
-        train_tavi(TrainConfig(task="sponge_flipping", image_encoder=image_encoder, video_every=0,
-                               learner="held_offset", residual_dims=(0, 4)), tmp_path / "nomask", progress=False,
-                   max_episodes=1)
+    for dims, msg in (((0, 4), "no arm dims"), ((18,), "dims 16 and 17")):
+        with pytest.raises(ValueError, match=msg):
+            train_tavi(TrainConfig(task="sponge_flipping", image_encoder=image_encoder, video_every=0,
+                                   learner="held_offset", residual_dims=dims), tmp_path / "nomask", progress=False,
+                       max_episodes=1)
+        assert not (tmp_path / "nomask").exists()  # checked before anything is written
     with pytest.raises(ValueError, match="learner must be"):
         TrainConfig(task="sponge_flipping", image_encoder=image_encoder, learner="ppo")
 
@@ -213,8 +214,8 @@ def test_table_change_context_starts_at_the_identity_shift(kernel):
         agent.episode_start()
         agent.set_context(ctx)
         a = agent.act(None, 0)[16:18]
-        agent.end_episode(float(np.exp(-0.5 * ((a - (ctx - k) - c) ** 2).sum() / 0.3 ** 2) + 0.05 * rng.normal()))
-    w = agent.critics[0].w.numpy() / agent.pca[2][None, :]  # the shift map in the context's own units
+        agent.end_episode(np.exp(-0.5 * ((a - (ctx - k) - c) ** 2).sum() / 0.3 ** 2) + 0.05 * rng.normal())
+    w = agent.gp.w.numpy() / agent.ctx_stats[1][None, :]  # the shift map in the context's own units
     np.testing.assert_allclose(w, np.eye(2), atol=0.25 if kernel == "shift" else 1e-9)
     errs = []
     for _ in range(10):
@@ -227,22 +228,6 @@ def test_table_change_context_starts_at_the_identity_shift(kernel):
     agent.episode_start()
     agent.set_context(np.full(2, np.nan))
     np.testing.assert_allclose(agent._episode_ctx, np.mean(agent.contexts, 0))
-
-
-def test_offset_length_scales_stay_within_their_bounds():
-    """A payoff that ignores the second offset dim: unbounded, the GP's length scale along it grows far beyond the
-    action box (a flat fit, which leaves that dim's choice to chance); with max_offset_ls it stays at the bound."""
-    rng = np.random.default_rng(5)
-    x = np.concatenate([rng.normal(size=(60, 1)), rng.uniform(-1, 1, (60, 2))], 1)
-    y = np.exp(-0.5 * (x[:, 1] - 0.3) ** 2 / 0.3 ** 2) + 0.05 * rng.normal(size=60)
-    y = (y - y.mean()) / y.std()
-    ls = lambda g: 1.0 / np.diag(g.P.numpy())  # noqa: E731 (the kernel's length scales; P is diagonal here)
-    free = _GP(x, y, kernel="ard", n_ctx=1, min_offset_ls=0.15)
-    capped = _GP(x, y, kernel="ard", n_ctx=1, min_offset_ls=0.15, max_offset_ls=1.0)
-    assert ls(free)[2] > 2.0 and ls(capped)[2] <= 1.0 + 1e-9
-    assert 0.15 - 1e-9 <= ls(capped)[1] < 1.0  # the dim that matters keeps a short length scale
-    with pytest.raises(ValueError, match="max_offset_length_scale"):
-        HeldOffsetConfig(min_offset_length_scale=0.5, max_offset_length_scale=0.3)
 
 
 def test_relative_box_confines_seed_and_chosen_offsets_around_the_objects_estimated_shift():
@@ -260,35 +245,8 @@ def test_relative_box_confines_seed_and_chosen_offsets_around_the_objects_estima
         a = agent.act(None, 0)[16:18]
         shift = ctx - np.mean(agent.contexts + [ctx], 0)
         assert np.all(np.abs(a - shift) <= 0.3 + 1e-9)  # within the half-width around the estimated shift
-        agent.end_episode(float(-np.sum((a - shift - 0.1) ** 2)))
-    assert agent.critics  # the last 10 were chosen by the fitted GP, inside the box too
-
-
-def test_pessimistic_evaluation_prefers_offsets_the_data_support():
-    """eval_std_penalty > 0 trades posterior mean for certainty: from 12 episodes of a bump, the penalised choice has
-    a lower posterior mean and a markedly lower posterior std than the plain mean's (0.04 vs 0.17 here)."""
-    rng = np.random.default_rng(2)
-    mask = np.zeros(23)
-    mask[16:18] = 1
-    agent = HeldOffsetAgent(4, 23, HeldOffsetConfig(context="table_change", seed_episodes=5, candidates=2048,
-                                                     kernel="shift", relative_box=0.0), mask=mask, seed=0)
-    offsets = rng.uniform(-1, 1, (12, 2))
-    agent.contexts = [c for c in rng.uniform(-0.5, 0.5, (12, 2))]
-    agent.offsets = [o.astype(np.float32) for o in offsets]
-    bump = np.exp(-0.5 * ((offsets - 0.3) ** 2).sum(1) / 0.3 ** 2)
-    agent.returns = [float(r) for r in bump + 0.1 * rng.normal(size=12)]
-    agent._fit()
-    chosen = {}
-    for k in (0.0, 3.0):
-        agent.config = HeldOffsetConfig(**{**agent.config.to_dict(), "eval_std_penalty": k})
-        agent.episode_start()
-        agent.set_context(np.zeros(2))
-        chosen[k] = agent.act(None, 0, eval_mode=True)[16:18]
-    q = agent.values(np.zeros(2), np.stack([chosen[0.0], chosen[3.0]]))
-    mean, std = q.mean(0), (q[1] - q[0]) / 2
-    assert std[1] < 0.5 * std[0] and mean[1] < mean[0]
-    with pytest.raises(ValueError, match="eval_std_penalty"):
-        HeldOffsetConfig(eval_std_penalty=-1.0)
+        agent.end_episode([float(-np.sum((a - shift - 0.1) ** 2))])
+    assert agent.gp is not None  # the last 10 were chosen by the fitted GP, inside the box too
 
 
 def test_relative_kernel_and_box_settings_are_checked():
@@ -298,11 +256,8 @@ def test_relative_kernel_and_box_settings_are_checked():
         HeldOffsetConfig(relative_box=-0.1)
 
 
-def test_runs_saved_with_the_former_seed_relative_setting_still_load(image_encoder):
+def test_a_saved_config_with_a_removed_setting_is_a_clear_error(image_encoder):
     d = TrainConfig(task="sponge_flipping", learner="held_offset", image_encoder=image_encoder).to_dict()
-    d["held_offset"].pop("relative_box")
-    d["held_offset"]["seed_relative"] = 0.0  # its default: nothing changes
-    assert TrainConfig.from_dict(d).held_offset.relative_box == 0.0
     d["held_offset"]["seed_relative"] = 0.6
-    with pytest.raises(ValueError, match="replaced by held_offset.relative_box"):
-        TrainConfig.from_dict(d)
+    with pytest.raises(ValueError, match=r"run/config.json: unknown or removed held_offset settings \['seed_relative'\]"):
+        TrainConfig.from_dict(d, "run/config.json")

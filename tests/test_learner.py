@@ -3,8 +3,8 @@ import pytest
 import torch
 
 from tavi.envs.dexterous_env import _action_bounds
-from tavi.learner.drqv2 import DrQv2Agent, DrQv2Config
-from tavi.learner.replay import ReplayBuffer
+from tavi.learner.agent import EpisodeStart, RewardScale
+from tavi.learner.drqv2 import DrQv2Agent, DrQv2Config, ReplayBuffer
 from tavi.learner.residual import compose_action, executed_offset
 from tavi.tasks import make_task
 
@@ -93,16 +93,16 @@ def test_checkpoint_round_trip_continues_identically():
     rng = np.random.default_rng(0)
     buf.add_episode(rng.normal(size=(21, 3)), rng.uniform(-1, 1, (20, 2)), rng.normal(size=20), False)
     for step in range(1, 9):
-        a1.update(buf.sample(16, np.random.default_rng(step)), step)
+        a1.learn(buf.sample(16, np.random.default_rng(step)), step)
     state, bstate = a1.state_dict(), buf.state_dict()
     a2 = DrQv2Agent(3, 2, cfg, seed=99)
     a2.load_state_dict(state)
     buf2 = ReplayBuffer(3, 2, 100, 3, 0.99)
     buf2.load_state_dict(bstate)
     torch.manual_seed(5)
-    m1 = a1.update(buf.sample(16, np.random.default_rng(42)), 12)
+    m1 = a1.learn(buf.sample(16, np.random.default_rng(42)), 12)
     torch.manual_seed(5)
-    m2 = a2.update(buf2.sample(16, np.random.default_rng(42)), 12)
+    m2 = a2.learn(buf2.sample(16, np.random.default_rng(42)), 12)
     assert m1 == pytest.approx(m2)
     for p, q in zip(a1.actor.parameters(), a2.actor.parameters()):
         torch.testing.assert_close(p, q)
@@ -172,47 +172,6 @@ def test_unused_quaternion_dim_must_be_masked():
         compose_action(np.r_[np.zeros(19), 1, 0, 0, 0], np.zeros(23), np.ones(23), mask, LOW, HIGH)
 
 
-def test_mc_returns_by_hand_and_only_for_terminated_episodes():
-    buf = ReplayBuffer(2, 1, capacity=100, nstep=1, discount=0.5)
-    o, a, r = _episode(3)  # rewards 1, 2, 3
-    buf.add_episode(o, a, r, terminated=True)
-    o2, a2, r2 = _episode(2, start=100.0)
-    buf.add_episode(o2, a2, r2, terminated=False)
-    b = buf.sample(300, np.random.default_rng(3))
-    expect = {0: 1 + 0.5 * 2 + 0.25 * 3, 1: 2 + 0.5 * 3, 2: 3.0}
-    for ob, g in zip(b["obs"][:, 0], b["mc_return"]):
-        if ob < 100:
-            assert g == pytest.approx(expect[int(ob)])
-        else:  # truncated: the reward sum to the cut is not a return of the task
-            assert g == -np.inf
-
-
-def test_mc_target_takes_the_larger_of_td_and_mc():
-    agent = DrQv2Agent(3, 2, DrQv2Config(hidden_dim=8, feature_dim=4, mc_target=True))
-    b = {"next_obs": torch.randn(4, 3), "reward": torch.zeros(4), "discount": torch.zeros(4),
-         "mc_return": torch.tensor([5.0, -5.0, -np.inf, 0.5])}
-    t = agent.critic_target_value(b, step=0)[:, 0]
-    torch.testing.assert_close(t, torch.tensor([5.0, 0.0, 0.0, 0.5]))
-    plain = DrQv2Agent(3, 2, DrQv2Config(hidden_dim=8, feature_dim=4))
-    torch.testing.assert_close(plain.critic_target_value(b, step=0)[:, 0], torch.zeros(4))
-
-
-def test_held_noise_stays_for_its_steps_and_restarts_each_episode():
-    mask = np.array([1.0, 0.0, 1.0])
-    agent = DrQv2Agent(2, 3, DrQv2Config(hidden_dim=8, feature_dim=4, ou_steps=0, std_start=0.2, std_end=0.2,
-                                         noise_hold=3), mask=mask, seed=0)
-    obs = np.zeros(2)
-    mu = agent.actor(torch.zeros(1, 2))[0].detach().numpy()
-    noise = [agent.act(obs, step=t) - mu for t in range(6)]
-    assert np.allclose(noise[0], noise[1]) and np.allclose(noise[1], noise[2])
-    assert not np.allclose(noise[2], noise[3]) and np.allclose(noise[3], noise[5])
-    assert np.all(np.stack(noise)[:, 1] == 0)  # masked dims get no noise
-    agent.episode_start()
-    assert not np.allclose(agent.act(obs, step=6) - mu, noise[5])
-    with pytest.raises(ValueError, match="noise_hold"):
-        DrQv2Config(noise_hold=0)
-
-
 def test_reach_window_fades_after_the_demo_lifts_what_it_touched():
     from tavi.learner.residual import reach_window
 
@@ -272,25 +231,90 @@ def test_feature_stats_floor_and_start_block_use_image_statistics():
     assert np.abs(v).max() < 10
 
 
-def test_self_imitation_pulls_the_actor_to_actions_that_beat_the_critic():
-    """With the critic frozen at ~0, stored actions with a higher MC return pull the actor's mean to them; the same
-    batch with truncated (-inf) or lower returns leaves the actor where the Q term alone puts it."""
-    mask = np.array([1.0, 1.0, 0.0])
-    target = torch.tensor([[0.5, -0.4, 0.0]]).repeat(64, 1)
+def test_the_agent_owns_its_buffer_and_the_last_step_is_terminal_by_default():
+    """B3: an episode's last transition is terminal (no bootstrap from the static end state) unless
+    ``terminal_at_end`` is off; the agent fills its own buffer from observe/end_episode."""
+    T = 5
+    for terminal, expect in ((True, 0.0), (False, 0.99 ** 1)):
+        agent = DrQv2Agent(2, 3, DrQv2Config(hidden_dim=8, feature_dim=4, nstep=1, terminal_at_end=terminal),
+                           capacity=50)
+        agent.episode_start(EpisodeStart({}, np.zeros(2)), True)
+        for t in range(T):
+            agent.observe(np.full(2, t), np.ones(3), np.full(2, t + 1), np.ones(3), np.ones(3))
+        agent.end_episode(np.arange(T, dtype=float))
+        assert len(agent.buffer) == T and agent.buffer.terminal[T - 1] == terminal
+        b = agent.buffer.sample(200, np.random.default_rng(0))
+        last = b["obs"][:, 0] == T - 1
+        assert last.any() and np.allclose(b["discount"][last], expect)
+        assert np.allclose(b["discount"][~last], 0.99)  # the other steps bootstrap
 
-    def trained(mc: float, sil: float) -> np.ndarray:
-        agent = DrQv2Agent(2, 3, DrQv2Config(hidden_dim=16, feature_dim=8, lr=3e-3, self_imitation=sil,
-                                             actor_zero_init=True, std_start=0.0, std_end=0.0), mask=mask, seed=0)
-        for p in agent.critic.parameters():  # a flat critic: only the SIL term can move the actor
-            p.requires_grad_(False)
-            p.data.zero_()
-        b = {"obs": torch.ones(64, 2), "action": target, "mc_return": torch.full((64,), mc)}
-        for _ in range(200):
-            agent.update_actor(b, step=0)
-        return agent.actor(torch.ones(1, 2))[0].detach().numpy()
 
-    np.testing.assert_allclose(trained(mc=1.0, sil=1.0), [0.5, -0.4, 0.0], atol=0.05)
-    for mc, sil in ((-np.inf, 1.0), (-1.0, 1.0), (1.0, 0.0)):
-        assert np.abs(trained(mc, sil)).max() < 0.05
-    with pytest.raises(ValueError, match="self_imitation"):
-        DrQv2Config(self_imitation=-1.0)
+def test_sampled_rewards_take_the_runs_reward_scale():
+    scale = RewardScale(episodes=2, target_sum=10.0)
+    agent = DrQv2Agent(2, 1, DrQv2Config(hidden_dim=8, feature_dim=4, nstep=1), capacity=50, reward_scale=scale)
+    agent.episode_start(EpisodeStart({}, np.zeros(2)), True)
+    agent.observe(np.zeros(2), np.zeros(1), np.ones(2), np.ones(1), np.ones(1))
+    agent.end_episode(np.array([-4.0]))
+    scale.observe(-4.0)
+    b = agent.buffer.sample(4, np.random.default_rng(0), scale.value)
+    np.testing.assert_allclose(b["reward"], -10.0)
+
+
+def test_reward_scale_comes_from_several_episodes_then_freezes():
+    """B2: the scale is target / mean |return| of the first ``episodes`` episodes, not of the first alone."""
+    s = RewardScale(episodes=3, target_sum=10.0)
+    assert s.value == 1.0
+    s.observe(-0.01)  # an episode near the nominal placement: tiny raw cost
+    assert s.value == pytest.approx(1000.0)
+    s.observe(-1.0)
+    s.observe(-1.99)
+    assert s.frozen and s.value == pytest.approx(10.0 / 1.0)
+    s.observe(-100.0)  # frozen: later episodes do not move it
+    assert s.value == pytest.approx(10.0)
+    s2 = RewardScale(3)
+    s2.load_state_dict(s.state_dict())
+    assert s2.value == s.value
+
+
+def test_loaded_acting_agent_has_no_buffer_and_acts_like_the_trained_one():
+    agent = DrQv2Agent(4, 3, DrQv2Config(hidden_dim=8, feature_dim=4), mask=np.array([1.0, 0.0, 1.0]), seed=3)
+    acting = DrQv2Agent.from_policy_state(agent.policy_state())
+    assert acting.buffer is None
+    x = np.random.default_rng(0).normal(size=4)
+    np.testing.assert_array_equal(acting.act(x, 0, eval_mode=True), agent.act(x, 0, eval_mode=True))
+
+
+@pytest.mark.parametrize("task_name", ["sponge_flipping", "peg_insertion"])
+def test_normalisation_does_not_saturate_on_residual_dims_or_unused_pads(task_name):
+    """B1: statistics from the one demonstration put a full-scale residual offset on the joints it moves, and a
+    touch on a pad the demonstration never used, at the ±10 clip; the physical std floors keep them inside."""
+    from tavi.envs import TaviEnv
+    from tavi.envs.rollout import ExpertPolicy, run_episode
+    from tavi.learner.features import FeatureExtractor, physical_std_floors
+
+    task = make_task(task_name)
+    env = TaviEnv(task, render_image=False)
+    demo = run_episode(env, ExpertPolicy(task), placement=task.config.nominal, seed=0, record=True)
+    env.close()
+    obs = demo.observations[:-1]
+    tactile = np.stack([o["tactile"] for o in obs])
+    joints, arm = np.stack([o["hand_joints"] for o in obs]), np.stack([o["arm_pose"] for o in obs])
+    base = np.asarray(demo.actions)
+    mask, scale = task.config.offset_mask, task.config.offset_scale
+    # an episode whose residual holds a full-scale offset on every masked hand dim, touching an unused pad
+    pads = np.abs(tactile[..., 2]).sum(axis=(0, 2, 3))
+    unused = int(np.argmin(pads))
+    moved_tactile = tactile.copy()
+    moved_tactile[:, unused, :, :, 2] += 2.0 / 16  # 2 N on that pad
+    moved_joints = joints + (scale * mask)[:16]
+
+    def worst(floors):
+        fx = FeatureExtractor(None, None, ("tactile", "proprio", "base"))
+        fx.fit(fx.blocks(None, tactile, joints, arm, base), floors=floors)
+        v = fx.vector(fx.blocks(None, moved_tactile, moved_joints, arm, base))
+        return np.abs(v).max(axis=0)
+
+    before = worst(None)
+    after = worst(physical_std_floors(task.config))
+    assert before.max() >= 10  # the audit's finding, reproduced: without the floors the inputs saturate
+    assert after.max() < 10

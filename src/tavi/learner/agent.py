@@ -13,7 +13,8 @@ One training episode, as the trainer (:mod:`tavi.learner.trainer`) drives it::
 An agent owns its context (what it computes from the first observation), its buffer and its settings; the trainer
 knows none of them. The trainer hands ``end_episode`` the raw OT rewards; the run's reward scale
 (:class:`RewardScale`, learner-audit B2) is shared through :class:`LearnerSetup`. ``policy_state()`` is the part
-needed to act (weights, fitted models), saved in the run's ``policy.pt`` and loaded by :func:`tavi.learner.policy.load_policy` through the learner's ``from_policy_state``.
+needed to act (weights, fitted models), saved in the run's ``policy.pt`` and loaded by
+:func:`tavi.learner.policy.load_policy` through the learner's ``from_policy_state``.
 """
 
 from __future__ import annotations

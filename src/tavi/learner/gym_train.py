@@ -10,8 +10,7 @@ import gymnasium as gym
 import numpy as np
 import torch
 
-from .drqv2 import DrQv2Agent, DrQv2Config
-from .replay import ReplayBuffer
+from .drqv2 import DrQv2Agent, DrQv2Config, ReplayBuffer
 
 log = logging.getLogger(__name__)
 
@@ -32,7 +31,7 @@ def train_gym(env_id: str = "Pendulum-v1", steps: int = 20_000, config: DrQv2Con
     obs_dim, act_dim = int(np.prod(env.observation_space.shape)), int(np.prod(env.action_space.shape))
     low, high = env.action_space.low, env.action_space.high
     config = replace(config, buffer_size=min(config.buffer_size, steps))
-    agent = DrQv2Agent(obs_dim, act_dim, config, device=device, seed=seed)
+    agent = DrQv2Agent(obs_dim, act_dim, config, device=device, seed=seed, with_buffer=False)
     buf = ReplayBuffer(obs_dim, act_dim, config.buffer_size, config.nstep, config.discount)
     rng = np.random.default_rng(seed)
     torch.manual_seed(seed)
@@ -53,7 +52,7 @@ def train_gym(env_id: str = "Pendulum-v1", steps: int = 20_000, config: DrQv2Con
             ep_rew.append(r)
             step += 1
             if step >= config.seed_steps and len(buf) >= config.batch_size:
-                agent.update(buf.sample(config.batch_size, rng), step)
+                agent.learn(buf.sample(config.batch_size, rng), step)
         # episodes enter the buffer when they end (as in TAVI, whose rewards are computed at the end)
         buf.add_episode(np.array(ep_obs), np.array(ep_act), np.array(ep_rew), bool(terminated))
         returns.append(float(np.sum(ep_rew)))
