@@ -1,37 +1,65 @@
 import json
+from dataclasses import replace
 
 import pytest
 
-from tavi.pipeline import run_main
+from tavi.learner.config import TrainConfig
+from tavi.pipeline import RunConfig, quick_train_config, run_main
 
 
-def test_bad_learner_settings_fail_before_anything_is_made(tmp_path):
+def _main(*argv):
+    from tavi.cli import main
+
+    return main(list(argv))
+
+
+def test_bad_settings_fail_before_anything_is_made(tmp_path, capsys):
     out = tmp_path / "run"
-    for learner, msg in (({"no_such": 1}, "unknown learner settings"),
-                         ({"agent": {"no_such": 1}}, "unknown agent or held_offset setting"),
-                         ({"policy_inputs": ("image", "smell")}, "policy inputs"),
-                         ({"agent": {"mc_target": True}}, "finite_horizon"),
-                         ({"arm_offset_window": "sometimes"}, "arm_offset_window"),
-                         ({"learner": "ppo"}, "learner must be"),
-                         ({"learner": "held_offset", "policy_inputs": ("proprio",),
-                           "held_offset": {"context": "features"}}, "image or start")):
-        with pytest.raises(ValueError, match=msg):
-            run_main(task="sponge_flipping", out=out, quick=True, progress=False, learner=learner)
-    assert not out.exists()
+    for argv, msg in ((["--learner", "ppo"], "learner"),
+                      (["--policy-inputs", "image", "smell"], "policy inputs"),
+                      (["--arm-offset-window", "sometimes"], "arm-offset-window"),
+                      (["--drqv2.nstep", "0"], "drqv2.nstep must be >= 1"),
+                      (["--drqv2.no-such", "1"], "drqv2.no-such"),
+                      (["--seed", "-1"], "seed must be >= 0"),
+                      (["--quick", "--steps", "10"], "less than one sponge_flipping episode"),
+                      (["--held-offset.ucb-beta", "2", "--learner", "drqv2"], "held_offset setting, but the learner "
+                                                                              "is drqv2"),
+                      (["--drqv2.nstep", "5"], "drqv2 setting, but the learner is held_offset"),
+                      (["--residual-dims", "0", "4"], "no arm dims"),
+                      (["--method", "avi", "--policy-inputs", "tactile"], "no tactile policy input")):
+        rc = _main("run", "--out", str(out), *argv)
+        err = capsys.readouterr().err
+        assert rc == 2, argv
+        assert err.count("\n") == 1 and err.startswith("error: ") and "Traceback" not in err, err
+        assert msg in err or msg.replace("-", "_") in err, (argv, err)
+        assert not out.exists(), argv
 
 
-def test_quick_run_takes_learner_settings(tmp_path):
-    learner = {"arm_offset_window": "reach", "finite_horizon": True, "policy_inputs": ("image", "proprio", "start"),
-               "agent": {"mc_target": True, "noise_hold": 5}}
-    res = run_main(task="sponge_flipping", out=tmp_path / "run", quick=True, steps=150, progress=False,
-                   learner=learner)
+def test_quick_sets_defaults_and_never_overrides_explicit_values():
+    from tavi.cli import _tyro_parse
+
+    quick = RunConfig(train=quick_train_config(), quick=True)
+    cfg = _tyro_parse(RunConfig, ["--quick", "--drqv2.batch-size", "16", "--steps", "500"], "tavi run", quick)
+    assert cfg.quick and cfg.train.steps == 500 and cfg.train.drqv2.batch_size == 16
+    assert cfg.train.drqv2.seed_steps == 100  # the quick size where not given
+    plain = _tyro_parse(RunConfig, [], "tavi run")
+    assert plain.train == TrainConfig() and not plain.quick
+
+
+def test_quick_run_records_method_learner_variation_and_inputs(tmp_path):
+    train = replace(quick_train_config(TrainConfig(task="sponge_flipping", learner="two_level",
+                                                   policy_inputs=("image", "proprio", "start"))), steps=150)
+    res = run_main(RunConfig(train=train, out=str(tmp_path / "run"), quick=True, progress=False))
     saved = json.loads((tmp_path / "run" / "results.json").read_text())
-    train = json.loads((tmp_path / "run" / "train" / "config.json").read_text())
-    for cfg in (saved["train_config"], train):
-        assert cfg["arm_offset_window"] == "reach" and cfg["finite_horizon"] is True
-        assert cfg["policy_inputs"] == ["image", "proprio", "start"]
-        assert cfg["agent"]["mc_target"] is True and cfg["agent"]["noise_hold"] == 5
-        assert cfg["agent"]["seed_steps"] == 100  # the quick size stays where not overridden
-    assert res["learner"] == "drqv2"
+    train_cfg = json.loads((tmp_path / "run" / "train" / "config.json").read_text())
+    for cfg in (saved["train_config"], train_cfg):
+        assert cfg["policy_inputs"] == ["image", "proprio", "start"] and cfg["learner"] == "two_level"
+        assert cfg["drqv2"]["seed_steps"] == 100  # the quick size
+        assert cfg["image_encoder"] == "../encoders/image_tavi.pt"  # relative to the run directory
+    for key, want in (("method", "tavi"), ("learner", "two_level"), ("variation", "full"),
+                      ("policy_inputs", ["image", "proprio", "start"])):
+        assert saved[key] == want and res[key] == want
     assert res["env_steps"] == 95 and 0 <= res["success_rate"] <= 1  # whole episodes within the 150-step budget
     assert (tmp_path / "run" / "report.html").is_file()
+    with pytest.raises(ValueError, match="exists and is not empty"):
+        run_main(RunConfig(train=train, out=str(tmp_path / "run"), quick=True, progress=False))

@@ -122,23 +122,43 @@ class _PassThrough(argparse.ArgumentParser):
 
 
 def _tyro_parse(cls, argv: list[str], prog: str, default=None):
-    """Parse with tyro; bad values exit 2 with tyro's message, settings' own checks raise InputError."""
+    """Parse with tyro (``--help`` prints the settings and exits 0); a bad option or value, and a setting's own check
+    (e.g. drqv2.nstep must be >= 1), raise InputError with one line."""
+    import contextlib
+    import io
+    import re
+
+    captured = io.StringIO()
     try:
-        return tyro.cli(cls, args=argv, prog=prog, default=default)
-    except ValueError as e:  # a dataclass's own check (e.g. drqv2.nstep must be >= 1)
+        with contextlib.redirect_stderr(captured):
+            return tyro.cli(cls, args=argv, prog=prog, default=default)
+    except SystemExit as e:
+        if not e.code:
+            raise
+        text = re.sub(r"[\u2500-\u257f]", " ", captured.getvalue())  # tyro's box drawing
+        text = text.split("For full helptext")[0]
+        lines = [" ".join(line.split()) for line in text.splitlines() if line.strip() and set(line.strip()) != {"-"}]
+        body = []
+        for line in lines[1:]:  # after the title, up to tyro's hints
+            if line.startswith(("Argument helptext", "Perhaps you meant", "Similar arguments")):
+                break
+            body.append(line)
+        raise InputError(f"{prog}: " + " ".join(body or lines)) from None
+    except ValueError as e:  # a setting's own check
         raise InputError(str(e)) from None
 
 
-def check_sections(cfg: TrainConfig) -> None:
+def check_sections(cfg: TrainConfig, defaults: TrainConfig | None = None) -> None:
     """A setting of a learner not in use is an error (it would be silently ignored)."""
     from .learner.learners import LEARNER_SECTIONS
 
-    defaults = TrainConfig()
+    defaults = defaults or TrainConfig()
     for section in ("drqv2", "held_offset"):
         if section not in LEARNER_SECTIONS[cfg.learner] and getattr(cfg, section) != getattr(defaults, section):
             changed = [k for k, v in getattr(cfg, section).to_dict().items()
                        if v != getattr(getattr(defaults, section), k)]
-            raise InputError(f"--{section.replace('_', '-')}.{changed[0]}: a {section} setting, but the learner is "
+            raise InputError(f"--{section.replace('_', '-')}.{changed[0].replace('_', '-')}: a {section} setting, but "
+                             f"the learner is "
                              f"{cfg.learner}")
 
 
@@ -173,7 +193,7 @@ def cmd_run(args) -> int:
     quick = "--quick" in argv
     default = RunConfig(train=quick_train_config(), quick=True) if quick else None
     cfg = _tyro_parse(RunConfig, argv, "tavi run", default=default)
-    check_sections(cfg.train)
+    check_sections(cfg.train, default.train if default else None)
     res = run_main(cfg)
     print(json.dumps({k: v for k, v in res.items() if k != "per_episode"}, indent=2))
     return 0
