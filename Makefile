@@ -1,6 +1,6 @@
 # Quick start: `make run` (set up, then run the main job) and `make test` (set up, then run the tests).
-# `make run` trains with the episode-level learner (the one that learns these tasks here); `make run-paper` with
-# the paper's DrQ-v2 learner.
+# `make run` is `tavi run` with its defaults (tavi.learner.config.TrainConfig); `make run-paper` with the paper's
+# DrQ-v2 learner.
 PYTHON ?= python3
 VENV ?= .venv
 PY := $(VENV)/bin/python
@@ -23,10 +23,10 @@ $(VENV)/.installed: pyproject.toml
 setup: $(VENV)/.installed
 
 run: setup
-	$(VENV)/bin/tavi run --task $(TASK) --out runs/$(TASK) --learner held_offset --arm-offset-window reach
+	$(VENV)/bin/tavi run --task $(TASK) --out runs/$(TASK)
 
 run-paper: setup
-	$(VENV)/bin/tavi run --task $(TASK) --out runs/$(TASK)_paper
+	$(VENV)/bin/tavi run --task $(TASK) --out runs/$(TASK)_paper --learner drqv2 --arm-offset-window episode
 
 test: setup
 	$(PY) -m pytest

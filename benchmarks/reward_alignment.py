@@ -48,7 +48,7 @@ def main() -> None:
     from tavi.encoders.encoder import load_encoder
     from tavi.envs import TaviEnv
     from tavi.envs.dexterous_env import _action_bounds
-    from tavi.evaluation import ExpertPolicy, run_episode
+    from tavi.envs.rollout import ExpertPolicy, run_episode
     from tavi.learner.residual import demo_reach_window
 
     torch.set_num_threads(1)

@@ -41,7 +41,7 @@ def main() -> None:
 
     from tavi.envs import TaviEnv
     from tavi.envs.dexterous_env import _action_bounds
-    from tavi.evaluation import ExpertPolicy, run_episode
+    from tavi.envs.rollout import ExpertPolicy, run_episode
     from tavi.learner.residual import demo_reach_window
     from tavi.reward.ot import cosine_cost
 

@@ -3,9 +3,9 @@
 Each input block can be switched off, which is how the paper's baselines are made: AVI (no tactile input) drops
 ``tactile``, "tactile only" drops ``image``. Normalisation statistics (per-dimension mean and std) are computed once
 from the expert demonstration's frames and then frozen; they are saved with the run. The demonstration alone
-under-states how far other episodes move (learner-audit B1: joints the residual moves have a demo std of a few
-milliradians, pads the demo never touched a std of 2e-4 N), so each dimension's std has a floor tied to its
-physical scale (:func:`physical_std_floors`).
+under-states how far other episodes move (learner-audit B1: joints the residual moves, and pads the demo never
+touched, hardly vary in it), so each dimension's std has a floor tied to its physical scale
+(:func:`physical_std_floors`).
 """
 
 from __future__ import annotations

@@ -408,8 +408,7 @@ def train_tavi(config: TrainConfig | None, run_dir: str | os.PathLike, resume: b
         if overwrite and run_dir.exists():
             shutil.rmtree(run_dir)
         run_dir.mkdir(parents=True, exist_ok=True)
-    from ..pipeline import write_json
-
-    write_json(config.to_dict(), run_dir / CONFIG_FILE)
+    with atomic_file(run_dir / CONFIG_FILE) as tmp:
+        tmp.write_text(json.dumps(config.to_dict(), indent=2) + "\n")
     trainer.train(progress=progress, max_episodes=max_episodes)
     return trainer
