@@ -33,6 +33,10 @@ except ImportError:
 import pytest  # noqa: E402
 
 
+def pytest_configure(config):
+    config.addinivalue_line("markers", "slow: integration tests that train or run the pipeline (deselect: -m 'not slow')")
+
+
 @pytest.fixture(autouse=True)
 def _run_in_tmp_path(tmp_path, monkeypatch):
     """MuJoCo writes MUJOCO_LOG.TXT into the working directory on warnings: keep that inside a temp dir."""

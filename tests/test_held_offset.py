@@ -19,6 +19,7 @@ def _bandit_episode(agent, feats, latent, eval_mode=False):
     return a, -float(((a[[1, 3]] - latent) ** 2).sum())
 
 
+@pytest.mark.slow
 def test_learns_a_contextual_offset_from_an_image_change_context():
     """A synthetic bandit: the 2-d context is a fixed linear image of a 2-d latent (the object's offset) plus
     noise; the return is minus the squared error of the offset. After 40 episodes (30 random) the evaluation offset
@@ -134,6 +135,7 @@ def test_state_round_trip_gives_the_same_choices(context):
     np.testing.assert_allclose(copy.act(None, 0), agent.act(None, 0))  # the RNG state travelled too
 
 
+@pytest.mark.slow
 def test_training_run_with_the_held_offset_learner(image_encoder, tmp_path):
     cfg = TrainConfig(task="sponge_flipping", image_encoder=image_encoder, video_every=0, learner="held_offset",
                       arm_offset_window="reach", held_offset=HeldOffsetConfig(seed_episodes=2, candidates=64))
@@ -198,6 +200,7 @@ def test_camera_backprojection():
         cam.backproject(0.5, 0.5, height=1.0)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("kernel", ["shift", "relative"])
 def test_table_change_context_starts_at_the_identity_shift(kernel):
     """A bandit whose payoff is a bump at offset = context - k + c (the context in offset units, as table_change's

@@ -21,6 +21,7 @@ def _cfg(enc, **kw):
     return TrainConfig(task="peg_insertion", image_encoder=enc, **kw)
 
 
+@pytest.mark.slow
 def test_smoke_training_run_writes_a_loadable_run(image_encoder, tmp_path):
     tr = train_tavi(_cfg(image_encoder, video_every=1), tmp_path / "run", progress=False, max_episodes=2)
     T = tr.task.config.episode_length
@@ -40,6 +41,7 @@ def test_smoke_training_run_writes_a_loadable_run(image_encoder, tmp_path):
     assert a.shape == (23,) and np.isfinite(a).all()
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("learner", ["drqv2", "held_offset", "two_level"])
 def test_loaded_policy_reproduces_the_trainers_evaluation_actions(image_encoder, tmp_path, learner):
     tr = train_tavi(_cfg(image_encoder, learner=learner), tmp_path / "run", progress=False, max_episodes=2)
@@ -51,6 +53,7 @@ def test_loaded_policy_reproduces_the_trainers_evaluation_actions(image_encoder,
     assert np.abs(want - tr.demo_actions[:len(want)]).max() > 0  # the learner's offsets are in there
 
 
+@pytest.mark.slow
 def test_run_directories_are_portable(image_encoder, tmp_path):
     """A run trained in one place, moved with its encoder, loads and resumes from another working directory."""
     a = tmp_path / "a"
@@ -67,6 +70,7 @@ def test_run_directories_are_portable(image_encoder, tmp_path):
     assert resumed.episode == 2
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("learner", ["drqv2", "two_level"])
 def test_resume_continues_exactly(image_encoder, tmp_path, learner):
     full = train_tavi(_cfg(image_encoder, learner=learner), tmp_path / "full", progress=False, max_episodes=3)

@@ -46,6 +46,7 @@ def test_quick_sets_defaults_and_never_overrides_explicit_values():
     assert plain.train == TrainConfig() and not plain.quick
 
 
+@pytest.mark.slow
 def test_quick_run_records_method_learner_variation_and_inputs(tmp_path):
     train = replace(quick_train_config(TrainConfig(task="sponge_flipping", learner="two_level",
                                                    policy_inputs=("image", "proprio", "start"))), steps=150)

@@ -11,6 +11,7 @@ from typing import TYPE_CHECKING, Protocol
 import numpy as np
 
 from ..tasks import Placement, Task
+from ..tasks.base import ACTION_DIM
 from .scene import CONTROL_HZ
 
 if TYPE_CHECKING:
@@ -55,8 +56,8 @@ class OpenLoopPolicy:
 
     def __init__(self, actions: np.ndarray):
         a = np.asarray(actions, dtype=np.float64)
-        if a.ndim != 2 or a.shape[1] != 23 or len(a) == 0:
-            raise ValueError(f"open-loop actions must have shape (T, 23) with T > 0, got {a.shape}")
+        if a.ndim != 2 or a.shape[1] != ACTION_DIM or len(a) == 0:
+            raise ValueError(f"open-loop actions must have shape (T, {ACTION_DIM}) with T > 0, got {a.shape}")
         self.actions = a
 
     def reset(self, placement: Placement) -> None:

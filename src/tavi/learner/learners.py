@@ -11,10 +11,8 @@ import numpy as np
 from .agent import Agent, LearnerSetup
 from .drqv2 import DrQv2Agent
 from .held_offset import HeldOffsetAgent, ImageChangeContext, TableChangeContext
-from .residual import ARM_DIMS, HAND_DIMS
+from .residual import ACTION_DIM, ARM_DIMS, HAND_DIMS
 from .two_level import TwoLevelAgent
-
-ACTION_DIM = 23
 
 
 def _part(mask: np.ndarray, dims: slice, what: str) -> np.ndarray:

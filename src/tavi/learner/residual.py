@@ -86,10 +86,10 @@ def compose_action(
     base = np.asarray(base, dtype=np.float64)
     a = base.copy()
     a[:19] = base[:19] + off[:19]
-    a[16:19] += _pivot_shift(base, off[19:22], pivot)
-    if np.any(off[19:22] != 0):
+    a[ARM_POS_DIMS] += _pivot_shift(base, off[ARM_ROT_DIMS], pivot)
+    if np.any(off[ARM_ROT_DIMS] != 0):
         qb = base[19:] / np.linalg.norm(base[19:])
-        a[19:] = quat_mul(rotvec_to_quat(off[19:22]), qb)
+        a[19:] = quat_mul(rotvec_to_quat(off[ARM_ROT_DIMS]), qb)
     a[:19] = np.clip(a[:19], low[:19], high[:19])
     a[19:] /= np.linalg.norm(a[19:])
     return a
@@ -106,10 +106,10 @@ def executed_offset(
     """
     m, s = check_mask(mask, scale)
     res = np.zeros(ACTION_DIM)
-    res[19:22] = np.clip(np.asarray(out)[19:22], -1, 1) * m[19:22]
+    res[ARM_ROT_DIMS] = np.clip(np.asarray(out)[ARM_ROT_DIMS], -1, 1) * m[ARM_ROT_DIMS]
     base = np.asarray(base, dtype=np.float64)
     moved = np.asarray(action, dtype=np.float64)[:19] - base[:19]
-    moved[16:19] -= _pivot_shift(base, res[19:22] * s[19:22], pivot)
+    moved[ARM_POS_DIMS] -= _pivot_shift(base, res[ARM_ROT_DIMS] * s[ARM_ROT_DIMS], pivot)
     lin = (m[:19] > 0) & (s[:19] > 0)
     res[:19][lin] = moved[lin] / s[:19][lin]
     return res

@@ -40,7 +40,7 @@ from .agent import EpisodeStart, LearnerSetup, RewardScale
 from .config import CONFIG_FILE, TrainConfig, relative_to_run, resolve
 from .features import FeatureExtractor, physical_std_floors
 from .learners import make_agent, policy_state_of
-from .residual import ARM_DIMS, compose_action, demo_reach_window, executed_offset
+from .residual import ACTION_DIM, ARM_DIMS, compose_action, demo_reach_window, executed_offset
 
 log = logging.getLogger(__name__)
 
@@ -69,7 +69,7 @@ def l2_normalise(x: np.ndarray) -> np.ndarray:
 def offset_mask(config: TrainConfig, task) -> np.ndarray:
     """(23,) the run's offset mask: ``residual_dims`` if given, else the task's."""
     if config.residual_dims is not None:
-        m = np.zeros(23)
+        m = np.zeros(ACTION_DIM)
         m[list(config.residual_dims)] = 1.0
         return m
     return task.config.offset_mask.astype(np.float64)
@@ -77,7 +77,7 @@ def offset_mask(config: TrainConfig, task) -> np.ndarray:
 
 def action_scale_of(arm_weight: np.ndarray, t: int) -> np.ndarray:
     """(23,) multiplier of the offset mask at step t: the arm dims follow the arm offset window."""
-    s = np.ones(23)
+    s = np.ones(ACTION_DIM)
     s[ARM_DIMS] = arm_weight[min(t, len(arm_weight) - 1)]
     return s
 
