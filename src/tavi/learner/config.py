@@ -31,6 +31,8 @@ METHODS = {
 }
 LEARNER_NAMES = ("drqv2", "held_offset", "two_level")
 CONFIG_FILE = "config.json"
+#: Settings of earlier versions that moved (a run saved with them is an error that says where they went).
+RENAMED = {"agent": "drqv2", "finite_horizon": "drqv2.terminal_at_end (default true)"}
 
 
 @dataclass
@@ -177,7 +179,9 @@ class TrainConfig:
                 raise ValueError(f"{source}: {e}") from None
         unknown = set(d) - {f.name for f in fields(cls)}
         if unknown:
-            raise ValueError(f"{source}: unknown or removed training settings {sorted(unknown)}")
+            hints = [f"{k} is now {RENAMED[k]}" for k in sorted(unknown) if k in RENAMED]
+            raise ValueError(f"{source}: unknown or removed training settings {sorted(unknown)}"
+                             + (f" ({'; '.join(hints)})" if hints else ""))
         try:
             return cls(**d)
         except TypeError as e:
