@@ -36,7 +36,7 @@ def test_bad_settings_fail_before_anything_is_made(tmp_path, capsys):
 
 
 def test_quick_sets_defaults_and_never_overrides_explicit_values():
-    from tavi.cli import _tyro_parse
+    from tavi.learner.commands import tyro_parse as _tyro_parse
 
     quick = RunConfig(train=quick_train_config(), quick=True)
     cfg = _tyro_parse(RunConfig, ["--quick", "--drqv2.batch-size", "16", "--steps", "500"], "tavi run", quick)

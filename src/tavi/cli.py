@@ -6,15 +6,10 @@ import argparse
 import json
 import logging
 import sys
-from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Annotated
 
 import numpy as np
-import tyro
 
-from .io import InputError
-from .learner.config import TrainConfig
 from .tasks import DEFAULT_TASK, TASK_NAMES
 
 
@@ -88,25 +83,6 @@ def cmd_eval(args) -> int:
     return 0
 
 
-@dataclass
-class TrainCommand:
-    """``tavi train``: online training (a residual learner on open-loop replay, OT reward) into a run directory.
-
-    Attributes:
-        train: the training settings (defaults: :class:`tavi.learner.config.TrainConfig`).
-        out: run directory (config.json, checkpoint.pt, policy.pt, videos, tensorboard).
-        resume: continue the run in ``out`` with its own settings (``--steps`` extends its budget).
-        overwrite: replace the run in ``out``.
-        progress: a progress bar.
-    """
-
-    out: str
-    train: Annotated[TrainConfig, tyro.conf.arg(name="")] = field(default_factory=TrainConfig)
-    resume: bool = False
-    overwrite: bool = False
-    progress: bool = True
-
-
 class _PassThrough(argparse.ArgumentParser):
     """A sub-command parser that hands all its arguments on (as ``rest``) to tyro, except ``-v``/``--verbose``."""
 
@@ -121,52 +97,14 @@ class _PassThrough(argparse.ArgumentParser):
         return ns, []
 
 
-def _tyro_parse(cls, argv: list[str], prog: str, default=None):
-    """Parse with tyro (``--help`` prints the settings and exits 0); a bad option or value, and a setting's own check
-    (e.g. drqv2.nstep must be >= 1), raise InputError with one line."""
-    import contextlib
-    import io
-    import re
-
-    captured = io.StringIO()
-    try:
-        with contextlib.redirect_stderr(captured):
-            return tyro.cli(cls, args=argv, prog=prog, default=default)
-    except SystemExit as e:
-        if not e.code:
-            raise
-        text = re.sub(r"[\u2500-\u257f]", " ", captured.getvalue())  # tyro's box drawing
-        text = text.split("For full helptext")[0]
-        lines = [" ".join(line.split()) for line in text.splitlines() if line.strip() and set(line.strip()) != {"-"}]
-        body = []
-        for line in lines[1:]:  # after the title, up to tyro's hints
-            if line.startswith(("Argument helptext", "Perhaps you meant", "Similar arguments")):
-                break
-            body.append(line)
-        raise InputError(f"{prog}: " + " ".join(body or lines)) from None
-    except ValueError as e:  # a setting's own check
-        raise InputError(str(e)) from None
-
-
-def check_sections(cfg: TrainConfig, defaults: TrainConfig | None = None) -> None:
-    """A setting of a learner not in use is an error (it would be silently ignored)."""
-    from .learner.learners import LEARNER_SECTIONS
-
-    defaults = defaults or TrainConfig()
-    for section in ("drqv2", "held_offset"):
-        if section not in LEARNER_SECTIONS[cfg.learner] and getattr(cfg, section) != getattr(defaults, section):
-            changed = [k for k, v in getattr(cfg, section).to_dict().items()
-                       if v != getattr(getattr(defaults, section), k)]
-            raise InputError(f"--{section.replace('_', '-')}.{changed[0].replace('_', '-')}: a {section} setting, but "
-                             f"the learner is "
-                             f"{cfg.learner}")
-
-
 def cmd_train(args) -> int:
+    from .io import InputError
+    from .learner.commands import TrainCommand, check_sections, tyro_parse
+    from .learner.config import TrainConfig
     from .learner.trainer import train_tavi
 
     argv = list(args.rest)
-    cmd = _tyro_parse(TrainCommand, argv, "tavi train")
+    cmd = tyro_parse(TrainCommand, argv, "tavi train")
     if cmd.resume:
         given = {k for k, v in cmd.train.to_dict().items() if v != TrainConfig().to_dict()[k]} - {"steps"}
         if given:
@@ -187,12 +125,13 @@ def cmd_train(args) -> int:
 
 
 def cmd_run(args) -> int:
+    from .learner.commands import check_sections, tyro_parse
     from .pipeline import RunConfig, quick_train_config, run_main
 
     argv = list(args.rest)
     quick = "--quick" in argv
     default = RunConfig(train=quick_train_config(), quick=True) if quick else None
-    cfg = _tyro_parse(RunConfig, argv, "tavi run", default=default)
+    cfg = tyro_parse(RunConfig, argv, "tavi run", default=default)
     check_sections(cfg.train, default.train if default else None)
     res = run_main(cfg)
     print(json.dumps({k: v for k, v in res.items() if k != "per_episode"}, indent=2))
