@@ -35,7 +35,10 @@ def test_smoke_training_run_writes_a_loadable_run(image_encoder, tmp_path):
     # rewards: the first episode's sum to -10 (the scale of episode 1 alone, until more episodes come)
     assert tr.history[0]["reward"] == pytest.approx(-10.0)
     assert tr.reward_scale.returns and not tr.reward_scale.frozen
-    policy = load_policy(tmp_path / "run")
+    import tavi
+
+    assert tavi.load_policy is load_policy  # the public API
+    policy = tavi.load_policy(tmp_path / "run")
     obs = tr.env.reset(seed=0)[0]
     a = policy.act(obs, 0)
     assert a.shape == (23,) and np.isfinite(a).all()
