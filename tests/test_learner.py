@@ -318,3 +318,26 @@ def test_normalisation_does_not_saturate_on_residual_dims_or_unused_pads(task_na
     after = worst(physical_std_floors(task.config))
     assert before.max() >= 10  # the audit's finding, reproduced: without the floors the inputs saturate
     assert after.max() < 10
+
+
+def test_every_registered_learner_is_an_agent_and_round_trips_its_acting_part():
+    from tavi.learner.agent import Agent, LearnerSetup
+    from tavi.learner.config import TrainConfig
+    from tavi.learner.learners import LEARNERS, agent_from_policy_state, make_agent, policy_state_of
+
+    from dataclasses import asdict
+
+    from tavi.envs.scene import CameraConfig
+
+    task = make_task("sponge_flipping")
+    setup = LearnerSetup(obs_dim=7, mask=task.config.offset_mask.astype(float),
+                         demo_first_image=np.zeros((8, 8, 3), np.uint8), camera=asdict(CameraConfig()),
+                         object_height=0.02, arm_offset_scale=0.04, reward_scale=RewardScale())
+    for name in LEARNERS:
+        agent = make_agent(TrainConfig(learner=name), setup)
+        assert isinstance(agent, Agent), name
+        acting = agent_from_policy_state(policy_state_of(agent))
+        assert type(acting) is type(agent)
+        np.testing.assert_array_equal(acting.mask, agent.mask)
+    with pytest.raises(ValueError, match="learner must be"):
+        make_agent(type("C", (), {"learner": "ppo"})(), setup)
