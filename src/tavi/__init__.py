@@ -35,3 +35,12 @@ def _register_envs() -> None:
 
 
 _register_envs()
+
+
+def __getattr__(name: str):
+    """Lazy public API: ``tavi.load_policy(run_dir)`` imports the learner only when used."""
+    if name == "load_policy":
+        from .learner.policy import load_policy
+
+        return load_policy
+    raise AttributeError(f"module 'tavi' has no attribute {name!r}")
