@@ -1,0 +1,47 @@
+"""``tavi experiment NAME``: a thin wrapper over :func:`tavi.experiments.run_experiment`."""
+
+from __future__ import annotations
+
+import argparse
+import json
+
+from .specs import EXPERIMENTS
+
+
+def _positive_int(value: str) -> int:
+    try:
+        n = int(value)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {value!r}") from None
+    if n < 1:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {value!r}")
+    return n
+
+
+def cmd_experiment(args) -> int:
+    from .grid import run_experiment
+
+    tasks = tuple(t for t in args.tasks.split(",") if t) if args.tasks else None
+    res = run_experiment(args.name, args.out or f"runs/experiments/{args.name}", tasks=tasks, seeds=args.seeds,
+                         quick=args.quick, address=args.address, workers=args.workers,
+                         backend="local" if args.local else "ray", pretrained_weights=args.pretrained_weights)
+    print(json.dumps(res.to_dict(), indent=None if args.json else 2))
+    return 1 if res.failed else 0
+
+
+def add_experiment_commands(sub) -> None:
+    p = sub.add_parser("experiment", help="run one of the paper's experiments as a grid of runs (Ray)",
+                       description="Runs every (task, method or variant, seed) of the experiment as one Ray task in "
+                                   "OUT/TASK/VARIANT/seed_S; runs with a results.json are skipped, so a killed "
+                                   "experiment resumes. Writes OUT/results.csv, table.md, plot.png, report.html.")
+    p.add_argument("name", choices=tuple(EXPERIMENTS), help="table1 | encoders | frames | camera | objects")
+    p.add_argument("--tasks", help="comma-separated tasks (default: the paper's tasks of the experiment that exist)")
+    p.add_argument("--seeds", type=_positive_int, default=3, help="seeds 0..N-1 per cell (default: %(default)s)")
+    p.add_argument("--out", help="output directory (default: runs/experiments/NAME)")
+    p.add_argument("--address", help="a Ray cluster to join (HEAD:6379); default: a local Ray instance")
+    p.add_argument("--workers", type=_positive_int, help="local Ray: CPUs to use (default: all)")
+    p.add_argument("--local", action="store_true", help="run in this process, one run after another (no Ray)")
+    p.add_argument("--quick", action="store_true", help="every run at its --quick size")
+    p.add_argument("--pretrained-weights", help="encoders: ImageNet ResNet-18 state_dict for the 'pretrained' row")
+    p.add_argument("--json", action="store_true", help="print the summary on one line")
+    p.set_defaults(func=cmd_experiment)

@@ -1,0 +1,160 @@
+"""Running an experiment's grid: one Ray task per run, each in its own directory, finished runs skipped.
+
+``run_experiment`` starts a local Ray instance (no setup needed) or joins a cluster at ``address``; each run is one
+Ray task asking for ``cpus_per_run`` CPUs (1 by default), so a cluster with more cores runs more of the grid at
+once. A run is finished when its ``results.json`` exists: those are skipped, so an experiment that was killed
+resumes where it stopped (a run that was cut off mid-way is started again from scratch). After every finished run
+the experiment's ``results.csv``, ``table.md``, ``plot.png`` and ``report.html`` are rewritten from all the runs'
+``results.json`` files.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import shutil
+import time
+import traceback
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable
+
+from ..io import atomic_file, check_output_dir
+from .report import write_experiment_outputs
+from .specs import RunSpec, grid
+
+log = logging.getLogger(__name__)
+
+RESULTS = "results.json"
+
+#: (spec, run_dir, quick) -> the run's results dict (it writes ``run_dir/results.json`` itself).
+Runner = Callable[[RunSpec, Path, bool], dict]
+
+
+def run_spec(spec: RunSpec, run_dir: Path, quick: bool) -> dict:
+    """Run one spec with this package's pipeline: ``tdex``/``bet`` train offline on the demos, every other method
+    is the TAVI pipeline (``tavi run``) with the method's settings and the spec's options."""
+    if spec.method in ("tdex", "bet"):
+        from ..baselines.run import run_baseline
+
+        return run_baseline(spec.method, spec.task, run_dir, seed=spec.seed, quick=quick)
+    from ..pipeline import run_main
+
+    return run_main(task=spec.task, out=run_dir, seed=spec.seed, quick=quick, method=spec.method,
+                    progress=False, **dict(spec.options))
+
+
+def _run_one(spec: RunSpec, run_dir: str, quick: bool, runner: Runner) -> dict:
+    """Body of one grid task (in a Ray worker or in-process): a fresh run directory, the run, its results."""
+    path = Path(run_dir)
+    if path.exists():  # a run cut off mid-way: start it again
+        shutil.rmtree(path)
+    path.mkdir(parents=True)
+    t0 = time.perf_counter()
+    try:
+        res = runner(spec, path, quick)
+    except Exception as e:  # the grid goes on; the run is retried next time
+        return {"status": "failed", "error": f"{type(e).__name__}: {e}", "traceback": traceback.format_exc(),
+                "wall_s": round(time.perf_counter() - t0, 1)}
+    if not (path / RESULTS).is_file():
+        return {"status": "failed", "error": f"the run wrote no {RESULTS}"}
+    return {"status": "done", "results": res}
+
+
+@dataclass
+class ExperimentResult:
+    out: Path
+    specs: list[RunSpec]
+    skipped: list[str] = field(default_factory=list)  # run ids finished before this call
+    ran: list[str] = field(default_factory=list)
+    failed: dict[str, str] = field(default_factory=dict)  # run id -> error
+    notes: list[str] = field(default_factory=list)
+    wall_s: float = 0.0
+
+    def to_dict(self) -> dict:
+        return {"out": str(self.out), "runs": len(self.specs), "skipped": len(self.skipped), "ran": len(self.ran),
+                "failed": self.failed, "notes": self.notes, "wall_s": round(self.wall_s, 1),
+                "files": [str(self.out / f) for f in ("results.csv", "table.md", "plot.png", "report.html")]}
+
+
+def _start_ray(address: str | None, workers: int | None):
+    import ray
+
+    if ray.is_initialized():
+        return ray
+    kwargs = {"include_dashboard": False, "log_to_driver": False, "configure_logging": False}
+    if address:
+        ray.init(address=address, **kwargs)
+    else:  # local workers import the same tavi as this process (an installed one or a checkout's src/)
+        src = str(Path(__file__).resolve().parents[2])
+        path = os.pathsep.join(p for p in (src, os.environ.get("PYTHONPATH", "")) if p)
+        ray.init(num_cpus=workers or os.cpu_count() or 1, runtime_env={"env_vars": {"PYTHONPATH": path}}, **kwargs)
+    return ray
+
+
+def run_experiment(name: str, out: str | os.PathLike, tasks: tuple[str, ...] | None = None, seeds: int = 3,
+                   quick: bool = False, address: str | None = None, workers: int | None = None,
+                   backend: str = "ray", runner: Runner = run_spec, cpus_per_run: float = 1.0,
+                   **options) -> ExperimentResult:
+    """Run (or resume) the grid of experiment ``name`` into ``out``.
+
+    Args:
+        tasks: the tasks (default: those of the paper's experiment that exist here).
+        seeds: seeds ``0 .. seeds-1`` per cell.
+        quick: every run at its ``--quick`` size.
+        address: a Ray cluster to join (``ray start --head`` on one machine, ``ray start --address=HEAD:6379``
+            on the others; then ``--address HEAD:6379``); default: a local Ray instance with ``workers`` CPUs.
+        backend: ``"ray"``, or ``"local"`` (in this process, one run after another; no Ray needed).
+        runner: what runs one spec (default :func:`run_spec`).
+        options: experiment options (``pretrained_weights`` for the encoders experiment).
+    """
+    if backend not in ("ray", "local"):
+        raise ValueError(f"backend must be 'ray' or 'local', got {backend!r}")
+    if workers is not None and workers < 1:
+        raise ValueError(f"--workers must be at least 1, got {workers}")
+    specs, notes = grid(name, tasks, seeds, **options)
+    out = check_output_dir(out, existing_ok=True)
+    out.mkdir(parents=True, exist_ok=True)
+    result = ExperimentResult(out, specs, notes=notes)
+    t0 = time.perf_counter()
+    pending = []
+    for s in specs:
+        if (out / s.run_id / RESULTS).is_file():
+            result.skipped.append(s.run_id)
+        else:
+            pending.append(s)
+    log.info("experiment %s: %d runs, %d finished before, %d to run", name, len(specs), len(result.skipped),
+             len(pending))
+    write_experiment_outputs(out, name, specs, notes)
+
+    def finished(spec: RunSpec, outcome: dict) -> None:
+        if outcome["status"] == "done":
+            result.ran.append(spec.run_id)
+            log.info("experiment %s: %s done", name, spec.run_id)
+        else:
+            result.failed[spec.run_id] = outcome["error"]
+            log.warning("experiment %s: %s failed: %s\n%s", name, spec.run_id, outcome["error"],
+                        outcome.get("traceback", ""))
+        write_experiment_outputs(out, name, specs, notes, failed=result.failed)
+
+    if pending and backend == "local":
+        for s in pending:
+            finished(s, _run_one(s, str(out / s.run_id), quick, runner))
+    elif pending:
+        ray = _start_ray(address, workers)
+        remote = ray.remote(num_cpus=cpus_per_run, max_retries=0)(_run_one)
+        futures = {remote.remote(s, str(out / s.run_id), quick, runner): s for s in pending}
+        while futures:
+            done, _ = ray.wait(list(futures), num_returns=1)
+            for f in done:
+                spec = futures.pop(f)
+                try:
+                    outcome = ray.get(f)
+                except Exception as e:  # the worker died (killed, out of memory)
+                    outcome = {"status": "failed", "error": f"{type(e).__name__}: {e}"}
+                finished(spec, outcome)
+    result.wall_s = time.perf_counter() - t0
+    with atomic_file(out / "experiment.json") as tmp:
+        tmp.write_text(json.dumps({"experiment": name, **result.to_dict()}, indent=2) + "\n")
+    return result

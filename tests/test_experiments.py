@@ -1,0 +1,143 @@
+"""Experiment grids: specs, skipping finished runs, resuming after a failure or a kill, Ray, the outputs."""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+from pathlib import Path
+
+import pytest
+
+from tavi.experiments import PAPER, grid, run_experiment
+from tavi.experiments.specs import TABLE1_METHODS
+from tavi.tasks import TASK_NAMES
+
+
+def fake_runner(spec, run_dir: Path, quick: bool) -> dict:
+    """Writes a results.json whose success rate depends on the method and seed (no simulation)."""
+    rate = {"tavi": 0.8, "avi": 0.5}.get(spec.method, 0.1) + 0.1 * (spec.seed % 2)
+    res = {"task": spec.task, "method": spec.method, "seed": spec.seed, "success_rate": rate,
+           "successes": round(10 * rate), "episodes": 10, "wall_s": 0.0, "quick": quick}
+    (run_dir / "results.json").write_text(json.dumps(res))
+    (run_dir / "report.html").write_text("<html></html>")
+    return res
+
+
+def test_table1_grid_covers_the_existing_tasks_and_names_the_missing_ones():
+    specs, notes = grid("table1", seeds=2)
+    assert {s.task for s in specs} == set(TASK_NAMES)
+    assert len(specs) == len(TASK_NAMES) * len(TABLE1_METHODS) * 2
+    assert len({s.run_id for s in specs}) == len(specs)
+    missing = set(PAPER["table1"]["tavi"]) - set(TASK_NAMES)
+    assert len(notes) == len(missing) and all(any(t in n for n in notes) for t in missing)
+
+
+def test_frames_grid_runs_all_frames_as_an_option():
+    specs, _ = grid("frames", tasks=("peg_insertion",), seeds=1)
+    by_variant = {s.variant: s for s in specs}
+    assert set(by_variant) == {"last10_vs_last1", "all_frames"}
+    assert by_variant["all_frames"].option("episode_frames", "unset") is None
+    assert by_variant["last10_vs_last1"].options == ()
+
+
+@pytest.mark.parametrize("args, words", [
+    (("nope",), "unknown experiment"),
+    (("table1", ("no_such_task",)), "unknown task"),
+    (("table1", None, 0), "--seeds"),
+    (("camera",), "bowl_unstacking"),
+])
+def test_bad_experiment_settings_are_clear_errors(args, words):
+    with pytest.raises(ValueError, match=words):
+        grid(*args)
+
+
+def test_local_grid_writes_the_tables_and_skips_finished_runs(tmp_path):
+    calls = []
+
+    def runner(spec, run_dir, quick):
+        calls.append(spec.run_id)
+        return fake_runner(spec, run_dir, quick)
+
+    res = run_experiment("table1", tmp_path / "exp", tasks=("peg_insertion",), seeds=2, backend="local",
+                         runner=runner)
+    assert len(calls) == len(TABLE1_METHODS) * 2 and not res.failed and not res.skipped
+    out = tmp_path / "exp"
+    rows = list(csv.DictReader((out / "results.csv").open()))
+    assert len(rows) == len(calls) and {r["status"] for r in rows} == {"done"}
+    table = (out / "table.md").read_text()
+    assert "| tavi | 8.5 ± 0.5 (2) · paper 8 |" in table  # seeds 0, 1: 8 and 9 of 10
+    assert "paper 2" in table  # T-Dex on peg insertion
+    assert (out / "plot.png").stat().st_size > 1000 and "plot.png" in (out / "report.html").read_text()
+    again = run_experiment("table1", out, tasks=("peg_insertion",), seeds=2, backend="local", runner=runner)
+    assert len(calls) == len(TABLE1_METHODS) * 2 and len(again.skipped) == len(calls)
+
+
+def test_a_failed_run_is_reported_and_retried_next_time(tmp_path):
+    def flaky(spec, run_dir, quick):
+        if spec.method == "bet":
+            raise RuntimeError("out of luck")
+        return fake_runner(spec, run_dir, quick)
+
+    res = run_experiment("table1", tmp_path, tasks=("peg_insertion",), seeds=1, backend="local", runner=flaky)
+    assert list(res.failed) == ["peg_insertion/bet/seed_0"] and "out of luck" in res.failed["peg_insertion/bet/seed_0"]
+    assert "failed" in (tmp_path / "report.html").read_text()
+    again = run_experiment("table1", tmp_path, tasks=("peg_insertion",), seeds=1, backend="local",
+                           runner=fake_runner)
+    assert again.ran == ["peg_insertion/bet/seed_0"] and not again.failed
+
+
+def test_an_experiment_output_that_is_a_file_is_refused_before_any_run(tmp_path):
+    f = tmp_path / "file"
+    f.write_text("x")
+    with pytest.raises(ValueError, match="not a directory"):
+        run_experiment("table1", f, tasks=("peg_insertion",), seeds=1, backend="local", runner=fake_runner)
+
+
+@pytest.mark.slow
+def test_a_killed_experiment_resumes_without_rerunning_finished_runs(tmp_path):
+    script = textwrap.dedent(f"""
+        import json, sys, time
+        from pathlib import Path
+        from tavi.experiments import run_experiment
+        def runner(spec, run_dir, quick):
+            time.sleep(0.5)
+            (run_dir / "results.json").write_text(json.dumps({{"success_rate": 0.5, "episodes": 10}}))
+            return {{}}
+        run_experiment("table1", {str(tmp_path)!r}, tasks=("peg_insertion",), seeds=1, backend="local",
+                       runner=runner)
+    """)
+    import tavi
+
+    src = str(Path(tavi.__file__).resolve().parents[1])  # this checkout's package, not an installed one
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([src, os.environ.get("PYTHONPATH", "")])}
+    proc = subprocess.Popen([sys.executable, "-c", script], env=env)
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline and len(list(tmp_path.glob("*/*/*/results.json"))) < 2:
+        time.sleep(0.05)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait(timeout=10)
+    done_before = {p: p.stat().st_mtime_ns for p in tmp_path.glob("*/*/*/results.json")}
+    assert 2 <= len(done_before) < len(TABLE1_METHODS)
+    res = run_experiment("table1", tmp_path, tasks=("peg_insertion",), seeds=1, backend="local", runner=fake_runner)
+    assert len(res.skipped) == len(done_before) and len(res.ran) == len(TABLE1_METHODS) - len(done_before)
+    assert all(p.stat().st_mtime_ns == t for p, t in done_before.items())
+
+
+@pytest.mark.slow
+def test_the_grid_runs_on_two_local_ray_workers(tmp_path):
+    ray = pytest.importorskip("ray")
+    ray.cloudpickle.register_pickle_by_value(sys.modules[__name__])
+    try:
+        res = run_experiment("frames", tmp_path, tasks=("peg_insertion", "sponge_flipping"), seeds=1, workers=2,
+                             runner=fake_runner)
+    finally:
+        ray.shutdown()
+    assert len(res.ran) == 4 and not res.failed
+    rows = list(csv.DictReader((tmp_path / "results.csv").open()))
+    assert {r["status"] for r in rows} == {"done"}
