@@ -141,3 +141,14 @@ def test_the_grid_runs_on_two_local_ray_workers(tmp_path):
     assert len(res.ran) == 4 and not res.failed
     rows = list(csv.DictReader((tmp_path / "results.csv").open()))
     assert {r["status"] for r in rows} == {"done"}
+
+
+def test_the_experiment_report_renders_in_a_real_browser(tmp_path):
+    from browser_check import check_page, require_chromium, screenshot_is_blank
+
+    require_chromium()
+    run_experiment("table1", tmp_path, tasks=("peg_insertion",), seeds=2, backend="local", runner=fake_runner)
+    page = check_page(tmp_path / "report.html")
+    assert page.console_errors == [] and page.failed_requests == []
+    assert page.images and page.broken_media == []
+    assert not screenshot_is_blank(page.screenshot) and page.text_length > 200
