@@ -62,5 +62,28 @@ def test_quick_run_records_method_learner_variation_and_inputs(tmp_path):
         assert saved[key] == want and res[key] == want
     assert res["env_steps"] == 95 and 0 <= res["success_rate"] <= 1  # whole episodes within the 150-step budget
     assert (tmp_path / "run" / "report.html").is_file()
+    _check_report_in_a_browser(tmp_path / "run" / "report.html")
     with pytest.raises(ValueError, match="exists and is not empty"):
         run_main(RunConfig(train=train, out=str(tmp_path / "run"), quick=True, progress=False))
+
+
+def _check_report_in_a_browser(path):
+    """The report as a person sees it: loads with no console error, every image and video resolves, not blank,
+    with the map of conditions, the final frames and the settings as a table."""
+    from browser_check import check_page, find_chromium, screenshot_is_blank
+
+    text = path.read_text()
+    for section in ("Which conditions failed", "Final frames", "Settings", "drqv2.nstep"):
+        assert section in text
+    if find_chromium() is None:
+        return  # the page's own checks above still ran; the browser check is in test_report (skips with a reason)
+    page = check_page(path)
+    assert page.console_errors == [] and page.failed_requests == [] and page.broken_media == []
+    assert len(page.images) >= 4 and page.videos and not screenshot_is_blank(page.screenshot)
+
+
+def test_offline_methods_are_refused_by_tavi_train():
+    from tavi.learner.trainer import check_settings
+
+    with pytest.raises(ValueError, match="offline baseline"):
+        check_settings(TrainConfig(task="peg_insertion", method="tdex"))

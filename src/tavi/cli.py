@@ -267,6 +267,14 @@ def build_parser() -> argparse.ArgumentParser:
     from .encoders.cli import add_encoder_commands
 
     add_encoder_commands(sub)
+
+    from .envs.robot_cli import add_robot_commands
+
+    add_robot_commands(sub)
+
+    from .experiments.cli import add_experiment_commands
+
+    add_experiment_commands(sub)
     _add_verbose_everywhere(p)
     return p
 

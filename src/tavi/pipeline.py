@@ -8,13 +8,13 @@ import os
 import time
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Literal
 
 import numpy as np
 import tyro
 
 from .io import InputError, atomic_file, check_output_dir
-from .learner.config import TrainConfig
+from .learner.config import OFFLINE_METHODS, TrainConfig
 
 log = logging.getLogger(__name__)
 
@@ -38,6 +38,9 @@ class RunConfig:
             defaults of the settings, so explicit settings still apply.
         overwrite: replace an existing output directory.
         progress: progress bars.
+        image_loss: the image encoder's objective (paper Table II): ``tavi`` (the paper's), ``contrastive``,
+            ``joint``, ``byol``, ``bc``, or ``pretrained`` (an ImageNet ResNet-18, from ``pretrained_weights``).
+        pretrained_weights: a ResNet-18 state_dict file, for ``image_loss pretrained``.
     """
 
     train: Annotated[TrainConfig, tyro.conf.arg(name="")] = field(default_factory=TrainConfig)
@@ -45,6 +48,8 @@ class RunConfig:
     quick: bool = False
     overwrite: bool = False
     progress: bool = True
+    image_loss: Literal["tavi", "contrastive", "joint", "byol", "bc", "pretrained"] = "tavi"
+    pretrained_weights: str | None = None
 
 
 #: What ``quick`` changes (the defaults of these settings): RL steps, DrQ-v2's warm-up and batch, no videos.
@@ -75,6 +80,11 @@ def run_main(config: RunConfig) -> dict:
 
     t0 = time.perf_counter()
     cfg, out = config.train, Path(config.out)
+    if cfg.method in OFFLINE_METHODS:
+        return _run_offline(config)
+    if config.image_loss == "pretrained" and not (config.pretrained_weights
+                                                  and Path(config.pretrained_weights).is_file()):
+        raise InputError("image_loss pretrained needs --pretrained-weights FILE (an ImageNet ResNet-18 state_dict)")
     if cfg.image_encoder:
         raise InputError("tavi run trains its own image encoder: give no image_encoder (use tavi train for that)")
     if cfg.tactile_encoder and not Path(cfg.tactile_encoder).is_file():
@@ -99,8 +109,9 @@ def run_main(config: RunConfig) -> dict:
 
     # 2. the image encoder (TAVI loss) on the task's demonstrations
     enc_kwargs = QUICK_ENCODER if config.quick else {}
-    enc = train_command(task, "image", "tavi", out=out / "encoders" / "image_tavi.pt", seed=seed,
-                        root=out / "encoders", progress=config.progress, **enc_kwargs)
+    enc = train_command(task, "image", config.image_loss, out=out / "encoders" / f"image_{config.image_loss}.pt",
+                        seed=seed, root=out / "encoders", progress=config.progress,
+                        weights=config.pretrained_weights, **enc_kwargs)
     t_enc = time.perf_counter() - t0
 
     # 3. online residual RL with the OT reward
@@ -111,11 +122,14 @@ def run_main(config: RunConfig) -> dict:
     # 4. evaluation at the 10 evaluation placements: the trained policy against its open-loop base policy
     policy = load_policy(out / "train")
     eval_env = TaviEnv(trainer.task, image_size=cfg.image_size, render_mode="rgb_array")
-    tavi_res, eps = evaluate(eval_env, policy, placements="eval", seed=seed, video_episodes=2)
+    n_eval = len(trainer.task.config.eval_placements)
+    tavi_res, eps = evaluate(eval_env, policy, placements="eval", seed=seed, video_episodes=n_eval)
     videos = [str(write_video(ep.frames, out / "eval" / f"tavi_{i:02d}.mp4")) for i, ep in enumerate(eps[:2])]
-    fast = TaviEnv(trainer.task, render_image=False)
-    base_res, _ = evaluate(fast, OpenLoopPolicy(demo.actions), placements="eval", seed=seed)
-    for e in (env, eval_env, fast):
+    base_res, base_eps = evaluate(eval_env, OpenLoopPolicy(demo.actions), placements="eval", seed=seed,
+                                  video_episodes=n_eval)
+    final_frames = {"TAVI": [ep.frames[-1] for ep in eps if ep.frames],
+                    "open-loop base policy": [ep.frames[-1] for ep in base_eps if ep.frames]}
+    for e in (env, eval_env):
         e.close()
 
     wall = time.perf_counter() - t0
@@ -129,14 +143,29 @@ def run_main(config: RunConfig) -> dict:
         "encoder": os.path.relpath(enc["path"], out), "wall_s": round(wall, 1), "encoder_s": round(t_enc, 1),
         "train_s": round(t_train, 1), "train_config": trainer.config.to_dict(),
         "per_episode": {"tavi": tavi_res.per_episode, "openloop": base_res.per_episode},
+        "image_loss": config.image_loss,
     }
     write_json(results, out / "results.json")
     table = {"TAVI": {"successes": tavi_res.successes, "episodes": tavi_res.episodes},
              "open-loop base policy": {"successes": base_res.successes, "episodes": base_res.episodes}}
-    report_fields = {k: v for k, v in results.items() if k != "per_episode"}
-    write_report(out, {**report_fields, "table": table}, trainer.history, trainer.examples,
-                 video=videos[0] if videos else None)
+    nominal = trainer.task.config.nominal
+    report = {**results, "table": table, "nominal": [nominal.x, nominal.y, nominal.yaw],
+              "per_episode": {"TAVI": tavi_res.per_episode, "open-loop base policy": base_res.per_episode}}
+    write_report(out, report, trainer.history, trainer.examples, video=videos[0] if videos else None,
+                 final_frames=final_frames, expert_final=frames[-1] if frames else None)
     return results
+
+
+def _run_offline(config: RunConfig) -> dict:
+    """``tavi run --method tdex|bet``: the offline baseline fitted on the task's demonstrations
+    (:func:`tavi.baselines.run.run_baseline`), evaluated at the same conditions."""
+    from .baselines.run import run_baseline
+
+    cfg = config.train
+    if config.image_loss != "tavi":
+        raise InputError(f"method {cfg.method} uses the TAVI image encoder (as in the paper); give no image_loss")
+    return run_baseline(cfg.method, cfg.task, config.out, seed=cfg.seed, quick=config.quick,
+                        overwrite=config.overwrite, progress=config.progress)
 
 
 def demo_actions(task: str, seed: int = 0) -> np.ndarray:

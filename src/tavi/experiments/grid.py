@@ -33,16 +33,19 @@ Runner = Callable[[RunSpec, Path, bool], dict]
 
 
 def run_spec(spec: RunSpec, run_dir: Path, quick: bool) -> dict:
-    """Run one spec with this package's pipeline: ``tdex``/``bet`` train offline on the demos, every other method
-    is the TAVI pipeline (``tavi run``) with the method's settings and the spec's options."""
-    if spec.method in ("tdex", "bet"):
-        from ..baselines.run import run_baseline
+    """Run one spec as ``tavi run`` would (``tavi run --method M --seed S [--quick]`` and the spec's options):
+    ``tdex``/``bet`` fit offline on the demos, every other method is the TAVI pipeline with the method's inputs."""
+    from dataclasses import replace
 
-        return run_baseline(spec.method, spec.task, run_dir, seed=spec.seed, quick=quick)
-    from ..pipeline import run_main
+    from ..learner.config import TrainConfig
+    from ..pipeline import RunConfig, quick_train_config, run_main
 
-    return run_main(task=spec.task, out=run_dir, seed=spec.seed, quick=quick, method=spec.method,
-                    progress=False, **dict(spec.options))
+    opts = dict(spec.options)
+    train = replace(quick_train_config() if quick else TrainConfig(), task=spec.task, seed=spec.seed,
+                    method=spec.method, **{k: opts[k] for k in ("episode_frames", "expert_frames") if k in opts})
+    return run_main(RunConfig(train=train, out=str(run_dir), quick=quick, progress=False,
+                              image_loss=opts.get("image_loss", "tavi"),
+                              pretrained_weights=opts.get("pretrained_weights")))
 
 
 def _run_one(spec: RunSpec, run_dir: str, quick: bool, runner: Runner) -> dict:

@@ -29,6 +29,9 @@ METHODS = {
     "tactile_only": (("tactile", "proprio", "base"), "tactile"),
     "image_tactile_reward": (("image", "tactile", "proprio", "base"), "image+tactile"),
 }
+#: The paper's offline baselines (tavi.baselines): fitted on the task's demonstrations, no online RL; ``tavi run
+#: --method tdex|bet`` runs them, ``tavi train`` refuses them.
+OFFLINE_METHODS = ("tdex", "bet")
 LEARNER_NAMES = ("drqv2", "held_offset", "two_level")
 CONFIG_FILE = "config.json"
 #: Settings of earlier versions that moved (a run saved with them is an error that says where they went).
@@ -64,7 +67,7 @@ class TrainConfig:
     task: str = DEFAULT_TASK
     steps: int = 10_000
     seed: int = 0
-    method: Literal["tavi", "avi", "tactile_only", "image_tactile_reward"] = "tavi"
+    method: Literal["tavi", "avi", "tactile_only", "image_tactile_reward", "tdex", "bet"] = "tavi"
     learner: Literal["drqv2", "held_offset", "two_level"] = "held_offset"
     variation: Literal["full", "physics"] = "full"
     image_encoder: str | None = None
@@ -86,8 +89,8 @@ class TrainConfig:
     def __post_init__(self):
         if self.task not in TASK_NAMES:
             raise ValueError(f"unknown task {self.task!r}; known tasks: {', '.join(TASK_NAMES)}")
-        if self.method not in METHODS:
-            raise ValueError(f"method must be one of {tuple(METHODS)}, got {self.method!r}")
+        if self.method not in tuple(METHODS) + OFFLINE_METHODS:
+            raise ValueError(f"method must be one of {tuple(METHODS) + OFFLINE_METHODS}, got {self.method!r}")
         if self.learner not in LEARNER_NAMES:
             raise ValueError(f"learner must be one of {LEARNER_NAMES}, got {self.learner!r}")
         if self.variation not in VARIATIONS:
@@ -130,12 +133,13 @@ class TrainConfig:
     @property
     def inputs(self) -> tuple[str, ...]:
         """The policy inputs: ``policy_inputs``, or the method's."""
-        return METHODS[self.method][0] if self.policy_inputs is None else tuple(self.policy_inputs)
+        default = METHODS.get(self.method, METHODS["tavi"])[0]  # offline methods: the observations TAVI sees
+        return default if self.policy_inputs is None else tuple(self.policy_inputs)
 
     @property
     def reward(self) -> str:
         """The reward features: ``reward_features``, or the method's."""
-        return METHODS[self.method][1] if self.reward_features is None else self.reward_features
+        return METHODS.get(self.method, METHODS["tavi"])[1] if self.reward_features is None else self.reward_features
 
     @property
     def needs_image_encoder(self) -> bool:

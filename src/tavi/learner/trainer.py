@@ -96,8 +96,12 @@ def _make_task(config: TrainConfig):
 def check_settings(config: TrainConfig):
     """Checks of the settings against the task that need no env, no demo and no encoder (done before any work);
     returns the task."""
+    from .config import OFFLINE_METHODS
     from .learners import check_learner
 
+    if config.method in OFFLINE_METHODS:
+        raise InputError(f"method {config.method} is an offline baseline, fitted on the demonstrations with no online "
+                         f"training: run it with tavi run --method {config.method}")
     task = _make_task(config)
     if config.steps < task.config.episode_length:
         raise ValueError(f"steps ({config.steps}) is less than one {config.task} episode "
