@@ -14,8 +14,8 @@ from tavi.robot.allegro import JOINT_HIGH, JOINT_LOW
 from tavi.robot.tactile import TACTILE_SHAPE
 from tavi.tasks import TASK_NAMES, Placement, make_task
 
-TASKS = ["sponge_flipping", "peg_insertion"]
-OBJECT_BODY = {"sponge_flipping": "sponge", "peg_insertion": "peg"}
+TASKS = list(TASK_NAMES)  # every registered task
+OBJECT_BODY = {name: make_task(name).config.object_body for name in TASK_NAMES}
 
 
 def _home_action(env: TaviEnv) -> np.ndarray:
@@ -72,6 +72,7 @@ def test_gym_make_registered_ids(task):
     finally:
         env.close()
     assert ENV_IDS["sponge_flipping"] == "tavi/SpongeFlipping-v0"
+    assert set(ENV_IDS) == set(TASK_NAMES)
 
 
 def test_episode_is_truncated_after_episode_length():
@@ -325,3 +326,69 @@ def test_substep_hook_sees_every_substep_and_does_not_change_physics():
     np.testing.assert_array_equal(plain.data.qpos, hooked.data.qpos)
     assert len(times) == SUBSTEPS * len(actions)
     np.testing.assert_allclose(np.diff(times), hooked.model.opt.timestep, rtol=1e-6)
+
+
+# ------------------------------------------------------------------------------------------------- task registry
+def test_a_new_task_registers_itself_and_gets_an_env_id_and_progress(monkeypatch):
+    """Adding a task is one file: a decorated Task subclass is known to make_task, gets a Gymnasium id and a
+    default progress measure, with no other edit."""
+    import dataclasses
+
+    from tavi.tasks import env_id, register_task
+    from tavi.tasks import registry
+    from tavi.tasks.peg_insertion import PegInsertion
+
+    monkeypatch.setattr(registry, "_REGISTRY", dict(registry._REGISTRY))
+    cfg = dataclasses.replace(make_task("peg_insertion").config, name="peg_stacking")
+
+    @register_task(cfg)
+    class PegStacking(PegInsertion):
+        def progress(self, model, data):  # the Task default (success as 0/1), not the peg's
+            return lambda: float(self.success(model, data))
+
+    task = make_task("peg_stacking")
+    assert isinstance(task, PegStacking) and task.config is cfg
+    assert env_id("peg_stacking") == "tavi/PegStacking-v0"
+    env = TaviEnv(task, render_image=False)
+    env.reset(seed=0)
+    assert env.task.progress(env.model, env.data)() == 0.0
+    with pytest.raises(ValueError, match="registered twice"):
+        register_task(cfg)(PegInsertion)
+
+
+def test_task_fingerprint_changes_with_config_and_variation():
+    import dataclasses
+
+    t = make_task("peg_insertion")
+    assert t.fingerprint() == make_task("peg_insertion").fingerprint()
+    other = make_task("peg_insertion", dataclasses.replace(t.config, episode_length=50))
+    assert other.fingerprint() != t.fingerprint()
+    assert make_task("peg_insertion", variation="physics").fingerprint() != t.fingerprint()
+
+
+@pytest.mark.parametrize("task", TASKS)
+def test_task_progress_is_in_unit_interval(task):
+    env = TaviEnv(task, render_image=False)
+    env.reset(seed=0, options={"placement": env.config.nominal})
+    prog = env.task.progress(env.model, env.data)
+    for a in _expert_actions(task, env.config.nominal, 30):
+        env.step(a)
+        assert 0.0 <= prog() <= 1.0
+
+
+def test_camera_pose_is_set_per_task():
+    import dataclasses
+
+    from tavi.tasks import CameraConfig
+
+    t = make_task("peg_insertion")
+    cam = CameraConfig(pos=(0.3, -0.3, 0.35))
+    moved = TaviEnv(make_task("peg_insertion", dataclasses.replace(t.config, camera=cam)))
+    plain = TaviEnv(t)
+    try:
+        a, b = moved.reset(seed=0)[0]["image"], plain.reset(seed=0)[0]["image"]
+        assert moved.camera.pos == cam.pos and moved.camera.width == 256  # the env sets the resolution
+        assert not np.array_equal(a, b)
+    finally:
+        moved.close()
+        plain.close()

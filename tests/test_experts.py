@@ -7,9 +7,9 @@ import pytest
 
 from tavi.envs import TaviEnv
 from tavi.evaluation import ExpertPolicy, OpenLoopPolicy, evaluate, run_episode
-from tavi.tasks import Placement, make_task
+from tavi.tasks import TASK_NAMES, Placement, make_task
 
-TASKS = ["sponge_flipping", "peg_insertion"]
+TASKS = list(TASK_NAMES)  # every registered task
 
 
 @pytest.fixture(scope="module", params=TASKS)

@@ -25,13 +25,11 @@ def _task_names():
 
 
 def demo_cache_path(task: str, n_extra: int, seed: int, cache_dir: Path) -> Path:
-    """``cache_dir/demos_<task>_n<N>_s<seed>_<hash>.npz``; the hash covers the task's settings (placements
-    included), so a changed task never reuses stale demos."""
-    import hashlib
-
+    """``cache_dir/demos_<task>_n<N>_s<seed>_<hash>.npz``; the hash is the task's fingerprint (its code, the
+    scene and hand code, its settings), so a changed task or expert never reuses stale demos."""
     from ..tasks import make_task
 
-    digest = hashlib.sha256(repr(make_task(task).config).encode()).hexdigest()[:10]
+    digest = make_task(task).fingerprint()
     return Path(cache_dir) / f"demos_{task}_n{n_extra}_s{seed}_{digest}.npz"
 
 

@@ -10,11 +10,9 @@ action dims (N(0, σ) × the task's offset scale, plus per-step noise of 0.3σ).
 successes and failures of graded progress. The hand follows nearly the demonstration's path in every rollout, so
 the reward has to see the object, not the hand, to rank them — which is what TAVI's residual RL needs from it.
 
-Task progress per frame (privileged simulator state, never given to an encoder):
-
-* sponge flipping: 1 − |z component of the sponge's thickness axis| (0 lying flat, 1 standing on its side);
-* peg insertion: 1 − min(1, |p − g| / |p₀ − g|), p the peg centre, g its centre when standing in the cup, p₀ at
-  the start.
+Task progress per frame (privileged simulator state, never given to an encoder) is the task's own
+:meth:`tavi.tasks.Task.progress` (e.g. sponge flipping: how far the sponge stands on its side; peg insertion: how
+far the peg has come from its start to its place in the cup).
 
 Metrics per encoder: ``spearman`` — Spearman correlation of per-frame reward with per-frame progress over all
 frames of all rollouts; ``spearman_final`` — the same between final reward and final progress (one value per
@@ -27,7 +25,6 @@ import hashlib
 import logging
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable
 
 import numpy as np
 from tqdm import tqdm
@@ -83,28 +80,6 @@ def cosine_reward(features: np.ndarray, goal: np.ndarray) -> np.ndarray:
     f = features / np.maximum(np.linalg.norm(features, axis=1, keepdims=True), 1e-8)
     g = goal / max(float(np.linalg.norm(goal)), 1e-8)
     return f @ g
-
-
-# ------------------------------------------------------------------------------------------------ progress
-def _sponge_progress(env) -> Callable[[], float]:
-    from .._mujoco import mujoco
-
-    bid = mujoco.mj_name2id(env.model, mujoco.mjtObj.mjOBJ_BODY, "sponge")
-    return lambda: float(1.0 - abs(env.data.xmat[bid].reshape(3, 3)[2, 2]))
-
-
-def _peg_progress(env) -> Callable[[], float]:
-    from .._mujoco import mujoco
-    from ..tasks.peg_insertion import CUP_POS, PEG_HALF_HEIGHT
-
-    bid = mujoco.mj_name2id(env.model, mujoco.mjtObj.mjOBJ_BODY, "peg")
-    goal = np.array([CUP_POS[0], CUP_POS[1], PEG_HALF_HEIGHT + 0.006])
-    d0 = max(float(np.linalg.norm(env.data.xpos[bid] - goal)), 1e-3)
-    return lambda: float(1.0 - min(1.0, np.linalg.norm(env.data.xpos[bid] - goal) / d0))
-
-
-#: task name → factory(env after reset) → callable returning the current progress in [0, 1].
-PROGRESS: dict[str, Callable] = {"sponge_flipping": _sponge_progress, "peg_insertion": _peg_progress}
 
 
 # ------------------------------------------------------------------------------------------------ rollouts
@@ -186,7 +161,7 @@ def collect_rollouts(task: str, n_rollouts: int = 30, seed: int = 1000, image_si
                               cfg.nominal.yaw)
         obs, info = env.reset(seed=seed + r, options={"placement": placement})
         pol.reset(info["placement"])
-        prog_fn = PROGRESS[task](env)
+        prog_fn = env.task.progress(env.model, env.data)
         frames, p = [obs["image"]], [prog_fn()]
         for t in range(cfg.episode_length):
             obs, _, _, truncated, info = env.step(pol.act(obs, t))

@@ -1,18 +1,21 @@
-"""Gymnasium environments of the paper's tasks; ids ``tavi/SpongeFlipping-v0`` and ``tavi/PegInsertion-v0``."""
+"""Gymnasium environments of the registered tasks; ids ``tavi/<CamelCaseTask>-v0`` (e.g. ``tavi/SpongeFlipping-v0``,
+``tavi/PegInsertion-v0``), derived from the task registry (:func:`tavi.tasks.env_id`)."""
 
 from __future__ import annotations
 
 import gymnasium as gym
 
+from ..tasks import TASK_NAMES, env_id
 from .dexterous_env import TaviEnv
 
-ENV_IDS = {"sponge_flipping": "tavi/SpongeFlipping-v0", "peg_insertion": "tavi/PegInsertion-v0"}
+#: Task name → Gymnasium id, for every registered task.
+ENV_IDS: dict[str, str] = {name: env_id(name) for name in TASK_NAMES}
 
 
 def register_envs() -> None:
-    for task, env_id in ENV_IDS.items():
-        if env_id not in gym.registry:
-            gym.register(id=env_id, entry_point="tavi.envs.dexterous_env:TaviEnv", kwargs={"task": task})
+    for task, eid in ENV_IDS.items():
+        if eid not in gym.registry:
+            gym.register(id=eid, entry_point="tavi.envs.dexterous_env:TaviEnv", kwargs={"task": task})
 
 
 register_envs()

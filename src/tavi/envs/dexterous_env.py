@@ -20,11 +20,22 @@ previous target to the new one over the 0.1 s control period, as an arm's Cartes
 The environment gives no reward of its own (``reward`` is always 0): TAVI computes its reward from images, by
 optimal transport against the expert demonstration. ``info["success"]`` tells whether the task is achieved.
 Episodes are truncated after the task's ``episode_length`` steps and never terminate early.
+
+Conditions and hidden physics. Each episode starts from a :class:`~tavi.tasks.Condition`: the object's placement
+and its hidden physics (mass, friction, the normal force at which it breaks). ``reset(options={"condition": c})``
+uses ``c``; ``reset(options={"placement": p})`` uses ``p`` with the task's nominal physics (the demonstration's);
+with neither, the task samples a condition of its variation regime from the episode's seed. The hidden values are
+not in the observation or the info: only the privileged attribute :attr:`TaviEnv.condition` holds them (for
+experts and evaluation). If the hand presses the object harder than its ``break_force`` (total normal force,
+checked every 20 ms), the object breaks: it turns dark grey and the episode fails (``info["broken"]``).
 """
 
 from __future__ import annotations
 
 from typing import Any, Callable
+
+import dataclasses
+import math
 
 import gymnasium as gym
 import numpy as np
@@ -32,8 +43,9 @@ import numpy as np
 from .._mujoco import mujoco
 from ..robot import allegro
 from ..robot.tactile import TACTILE_SHAPE, read_tactile, sensor_addresses
-from ..tasks import DEFAULT_TASK, Placement, Task, make_task
+from ..tasks import DEFAULT_TASK, Condition, Placement, Task, make_task
 from ..tasks.base import ACTION_DIM
+from ..tasks.common import hand_contact_force
 from .scene import CONTROL_HZ, SUBSTEPS, CameraConfig, build_model
 
 #: Workspace of the palm position target (m), world frame: rows x, y, z; columns low, high.
@@ -72,6 +84,7 @@ class TaviEnv(gym.Env):
 
     Args:
         task: task name or a :class:`~tavi.tasks.Task`.
+        variation: variation regime (``"physics"`` or ``"full"``) when ``task`` is a name.
         image_size: side of the square observation image (pixels).
         render_image: if False the ``image`` observation is all zeros (faster, for scripted evaluation).
         render_mode: ``"rgb_array"`` to make :meth:`render` return frames of ``render_size`` pixels.
@@ -84,6 +97,7 @@ class TaviEnv(gym.Env):
         self,
         task: str | Task = DEFAULT_TASK,
         image_size: int = 84,
+        variation: str = "full",
         render_image: bool = True,
         render_mode: str | None = None,
         render_size: int = 256,
@@ -92,13 +106,14 @@ class TaviEnv(gym.Env):
             raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
         if not isinstance(image_size, int) or not 16 <= image_size <= 1024:
             raise ValueError(f"image_size must be an integer in [16, 1024], got {image_size!r}")
-        self.task: Task = make_task(task) if isinstance(task, str) else task
+        self.task: Task = make_task(task, variation=variation) if isinstance(task, str) else task
         self.config = self.task.config
         self.image_size = image_size
         self.render_image = render_image
         self.render_mode = render_mode
         self.render_size = render_size
-        cam = CameraConfig(width=max(image_size, render_size), height=max(image_size, render_size))
+        size = max(image_size, render_size)
+        cam: CameraConfig = dataclasses.replace(self.config.camera, width=size, height=size)
         self.camera = cam  # the camera's calibration (a real robot's env supplies its own)
         self.model = build_model(self.task, cam)
         self.data = mujoco.MjData(self.model)
@@ -107,6 +122,10 @@ class TaviEnv(gym.Env):
         self._hand_qadr = int(self.model.jnt_qposadr[first])
         self._hand_vadr = int(self.model.jnt_dofadr[first])
         self._root = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_BODY, "hand_root")
+        # The compiled model's values that hidden physics and breaking change, restored at every reset.
+        self._model0 = {k: getattr(self.model, k).copy()
+                        for k in ("body_mass", "body_inertia", "geom_friction", "geom_rgba")}
+        self._object = self.task.object_body_id(self.model) if self.config.object_body else -1
         self._renderer: mujoco.Renderer | None = None
         self._video_renderer: mujoco.Renderer | None = None
         self._low, self._high = _action_bounds()
@@ -122,6 +141,10 @@ class TaviEnv(gym.Env):
         self._substep_hook: Callable[["TaviEnv"], None] | None = None
         self.placement: Placement = self.config.nominal
         self.requested_placement: Placement = self.config.nominal
+        #: Privileged: the episode's condition (placement requested and hidden physics). Not for policies.
+        self.condition: Condition = Condition(self.config.nominal, self.task.nominal_physics)
+        self.broken = False
+        self._break_force = math.inf
         self._step = 0
         self._target = np.zeros(ACTION_DIM)
 
@@ -129,14 +152,25 @@ class TaviEnv(gym.Env):
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         super().reset(seed=seed)
         options = options or {}
-        if options.get("placement") is not None:
+        if options.get("condition") is not None:
+            cond = options["condition"]
+            if not isinstance(cond, Condition):
+                raise ValueError(f"reset option 'condition' must be a tavi.tasks.Condition, got {type(cond).__name__}")
+        elif options.get("placement") is not None:
             p = options["placement"]
-            requested = p if isinstance(p, Placement) else Placement.from_array(p)
+            cond = Condition(p if isinstance(p, Placement) else Placement.from_array(p), self.task.nominal_physics)
         else:
-            requested = self.task.sample_placement(self.np_random)
+            cond = self.task.sample_condition(self.np_random)
+        self.condition = cond
+        requested = cond.placement
         self.requested_placement = requested
         self.placement = self.task.jitter(requested, self.np_random)
         m, d = self.model, self.data
+        for k, v in self._model0.items():
+            getattr(m, k)[:] = v
+        self.task.apply_physics(m, cond.physics)
+        self.broken = False
+        self._break_force = cond.physics.break_force if cond.physics is not None else math.inf
         mujoco.mj_resetData(m, d)
         home_arm = np.asarray(self.config.home_arm, dtype=float)
         home_arm[3:] /= np.linalg.norm(home_arm[3:])
@@ -168,17 +202,26 @@ class TaviEnv(gym.Env):
                 for _ in range(per_chunk):
                     mujoco.mj_step(m, d)
                     hook(self)
-                continue
-            # Tactile sensors only matter at the end of the control period: skip them on the inner substeps.
-            m.opt.disableflags |= sensor_bit
-            mujoco.mj_step(m, d, nstep=per_chunk if c < _CHUNKS - 1 else per_chunk - 1)
-            m.opt.disableflags &= ~sensor_bit
-        if hook is None:
-            mujoco.mj_step(m, d)
+            else:
+                # Tactile sensors only matter at the end of the control period: skip them on the inner substeps.
+                m.opt.disableflags |= sensor_bit
+                mujoco.mj_step(m, d, nstep=per_chunk if c < _CHUNKS - 1 else per_chunk - 1)
+                m.opt.disableflags &= ~sensor_bit
+                if c == _CHUNKS - 1:
+                    mujoco.mj_step(m, d)
+            self._check_break()
         self._target = target
         self._step += 1
         truncated = self._step >= self.config.episode_length
         return self._observation(), 0.0, False, truncated, self._info()
+
+    def _check_break(self) -> None:
+        if self.broken or self._object < 0 or not math.isfinite(self._break_force):
+            return
+        normal, _ = hand_contact_force(self.model, self.data, self._object)
+        if normal > self._break_force:
+            self.broken = True
+            self.task.mark_broken(self.model)
 
     # ----------------------------------------------------------------------------------------------- observation
     def _observation(self) -> dict[str, np.ndarray]:
@@ -195,7 +238,8 @@ class TaviEnv(gym.Env):
 
     def _info(self) -> dict[str, Any]:
         return {
-            "success": self.task.success(self.model, self.data),
+            "success": bool(not self.broken and self.task.success(self.model, self.data)),
+            "broken": self.broken,
             "placement": self.placement,
             "requested_placement": self.requested_placement,
             "step": self._step,

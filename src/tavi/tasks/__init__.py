@@ -1,38 +1,52 @@
-"""The paper's tasks, by name."""
+"""The paper's tasks, by name. Every module of this package is imported, so a task file registers itself
+(:func:`~tavi.tasks.registry.register_task`)."""
 
 from __future__ import annotations
 
-from .base import ACTION_DIM, ACTION_NAMES, ExpertPlan, Placement, PlacementRange, Task, TaskConfig
-from .peg_insertion import CONFIG as PEG_INSERTION
-from .peg_insertion import PegInsertion
-from .sponge_flipping import CONFIG as SPONGE_FLIPPING
-from .sponge_flipping import SpongeFlipping
+import importlib
+import pkgutil
 
-_REGISTRY: dict[str, tuple[type[Task], TaskConfig]] = {
-    "sponge_flipping": (SpongeFlipping, SPONGE_FLIPPING),
-    "peg_insertion": (PegInsertion, PEG_INSERTION),
-}
+from .base import (
+    ACTION_DIM,
+    ACTION_NAMES,
+    VARIATIONS,
+    Condition,
+    ExpertPlan,
+    Physics,
+    PhysicsRange,
+    Placement,
+    PlacementRange,
+    Task,
+    TaskConfig,
+)
+from .camera import CameraConfig
+from .registry import _REGISTRY, env_id, make_task, register_task, task_names
+
+_NOT_TASKS = {"base", "camera", "common", "geometry", "registry"}
+for _m in pkgutil.iter_modules(__path__):
+    if _m.name not in _NOT_TASKS and not _m.name.startswith("_"):
+        importlib.import_module(f"{__name__}.{_m.name}")
+
 DEFAULT_TASK = "sponge_flipping"
-TASK_NAMES: tuple[str, ...] = tuple(_REGISTRY)
-
-
-def make_task(name: str, config: TaskConfig | None = None) -> Task:
-    """Build a task by name, optionally with a modified configuration."""
-    if name not in _REGISTRY:
-        raise ValueError(f"unknown task {name!r}; known tasks: {', '.join(TASK_NAMES)}")
-    cls, default = _REGISTRY[name]
-    return cls(config or default)
-
+#: Names of the registered tasks (the registry's order).
+TASK_NAMES: tuple[str, ...] = task_names()
 
 __all__ = [
     "ACTION_DIM",
     "ACTION_NAMES",
     "DEFAULT_TASK",
     "TASK_NAMES",
+    "VARIATIONS",
+    "CameraConfig",
+    "Condition",
     "ExpertPlan",
+    "Physics",
+    "PhysicsRange",
     "Placement",
     "PlacementRange",
     "Task",
     "TaskConfig",
+    "env_id",
     "make_task",
+    "register_task",
 ]

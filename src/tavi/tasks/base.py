@@ -8,15 +8,25 @@ differs between tasks lives in the task's :class:`TaskConfig` and its :class:`Ta
 from __future__ import annotations
 
 import abc
+import hashlib
+import inspect
+import math
 from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable
 
 import numpy as np
 
 from ..robot.allegro import JOINT_NAMES
+from .camera import CameraConfig
 
 ACTION_DIM = 23
 #: Names of the 23 action dimensions, in the paper's order.
 ACTION_NAMES: tuple[str, ...] = JOINT_NAMES + ("arm_x", "arm_y", "arm_z", "arm_qw", "arm_qx", "arm_qy", "arm_qz")
+#: The variation regimes of every task: ``physics`` (hidden physics, small placement jitter; the paper-like regime)
+#: and ``full`` (hidden physics and the task's full placement ranges).
+VARIATIONS: tuple[str, ...] = ("physics", "full")
+GRAVITY = 9.81
 
 
 @dataclass(frozen=True)
@@ -63,6 +73,74 @@ class PlacementRange:
         return Placement(nominal.x + dx, nominal.y + dy, nominal.yaw + rng.uniform(*self.dyaw))
 
 
+@dataclass(frozen=True)
+class Physics:
+    """Hidden physical properties of the task's manipulated object for one episode: what the pads feel and the
+    camera cannot see.
+
+    Attributes:
+        mass: kg.
+        friction: sliding friction coefficient of the object's surface (MuJoCo uses the larger of the two
+            touching geoms' coefficients; the hand's pads are set lower than any object value, see the task).
+        break_force: N; the object breaks (the episode fails, the object turns dark) when the total normal force
+            of the hand on it exceeds this. ``inf``: it never breaks.
+    """
+
+    mass: float
+    friction: float
+    break_force: float = math.inf
+
+    def __post_init__(self):
+        for f in ("mass", "friction", "break_force"):
+            object.__setattr__(self, f, float(getattr(self, f)))
+        if not (self.mass > 0 and self.friction > 0 and self.break_force > 0):
+            raise ValueError(f"physics values must be positive, got {self}")
+
+    @property
+    def grip_needed(self) -> float:
+        """N: the total normal force at which friction just carries the object's weight, m g / μ."""
+        return self.mass * GRAVITY / self.friction
+
+
+@dataclass(frozen=True)
+class PhysicsRange:
+    """Per-episode distribution of the hidden physics.
+
+    ``mass`` is log-uniform in [lo, hi] (kg), ``friction`` uniform in [lo, hi]; the object breaks above
+    ``break_factor`` × the grip it needs (m g / μ), so no single grip suits every object: a grip firm enough for
+    a heavy, slippery one crushes a light, grippy one.
+    """
+
+    mass: tuple[float, float]
+    friction: tuple[float, float]
+    break_factor: float = math.inf
+
+    def make(self, mass: float, friction: float) -> Physics:
+        p = Physics(mass, friction)
+        return Physics(mass, friction, self.break_factor * p.grip_needed)
+
+    def sample(self, rng: np.random.Generator) -> Physics:
+        m = float(np.exp(rng.uniform(np.log(self.mass[0]), np.log(self.mass[1]))))
+        return self.make(m, float(rng.uniform(*self.friction)))
+
+    def eval_grid(self) -> tuple[Physics, ...]:
+        """Ten fixed values that cover the range: masses at the 5 %, 15 %, ..., 95 % quantiles of the
+        log-uniform law, frictions at the same quantiles of theirs, paired in a fixed shuffled order."""
+        q = (np.arange(10) + 0.5) / 10
+        lm = np.log(self.mass[0]) + q * (np.log(self.mass[1]) - np.log(self.mass[0]))
+        fr = self.friction[0] + q * (self.friction[1] - self.friction[0])
+        order = (3, 7, 0, 9, 5, 1, 8, 4, 2, 6)  # friction index paired with mass index k
+        return tuple(self.make(float(np.exp(lm[k])), float(fr[order[k]])) for k in range(10))
+
+
+@dataclass(frozen=True)
+class Condition:
+    """What an episode starts from: the object's placement and its hidden physics."""
+
+    placement: Placement
+    physics: Physics
+
+
 def _mask(dims: tuple[int, ...]) -> tuple[bool, ...]:
     return tuple(i in dims for i in range(ACTION_DIM))
 
@@ -88,6 +166,12 @@ class TaskConfig:
             drawn from the episode's seed: no real object is ever put down twice at exactly the same spot.
         object_height: height (m) above the table of the moved object's centre: the plane onto which the
             held-offset learner's ``table_change`` context back-projects where the first image changed.
+        object_body: name of the manipulated object's body (hidden physics, progress, success).
+        nominal_physics: the object's physics in the expert demonstration.
+        physics_range: per-episode distribution of the hidden physics (None: the nominal physics always).
+        jitter_placements: the placement distribution of the ``physics`` regime (small jitter around nominal).
+        jitter_eval_placements: the 10 evaluation placements of the ``physics`` regime.
+        camera: the fixed camera's pose (its resolution is set by the environment).
     """
 
     name: str
@@ -105,6 +189,12 @@ class TaskConfig:
     placement_jitter: tuple[float, float, float] = (0.003, 0.003, 0.03)
     object_height: float = 0.0
     description: str = ""
+    object_body: str = ""
+    nominal_physics: Physics | None = None
+    physics_range: PhysicsRange | None = None
+    jitter_placements: PlacementRange = PlacementRange(dx=(-0.004, 0.004), dy=(-0.004, 0.004))
+    jitter_eval_placements: tuple[Placement, ...] = ()
+    camera: CameraConfig = CameraConfig()
 
     def __post_init__(self):
         if len(self.eval_placements) != 10:
@@ -113,6 +203,9 @@ class TaskConfig:
             raise ValueError(f"task {self.name}: home pose must be 16 joints and a 7-d arm pose")
         if any(not 0 <= d < ACTION_DIM for d in self.residual_dims):
             raise ValueError(f"task {self.name}: residual_dims must be in [0, {ACTION_DIM})")
+        if self.jitter_eval_placements and len(self.jitter_eval_placements) != 10:
+            raise ValueError(f"task {self.name}: expected 10 jitter evaluation placements, "
+                             f"got {len(self.jitter_eval_placements)}")
 
     @property
     def offset_mask(self) -> np.ndarray:
@@ -136,9 +229,22 @@ class ObjectState:
 
 
 class Task(abc.ABC):
-    """A task: objects in the scene, how they are placed, when the episode is a success, and a scripted expert."""
+    """A task: objects in the scene, how they are placed, their hidden physics, when the episode is a success,
+    and a scripted expert.
+
+    Args:
+        config: the task's settings.
+        variation: ``"physics"`` or ``"full"`` (:data:`VARIATIONS`): which placement distribution and evaluation
+            placements :meth:`sample_condition` and :meth:`eval_conditions` use. Both sample hidden physics.
+    """
 
     config: TaskConfig
+
+    def __init__(self, config: TaskConfig, variation: str = "full"):
+        if variation not in VARIATIONS:
+            raise ValueError(f"variation must be one of {', '.join(VARIATIONS)}, got {variation!r}")
+        self.config = config
+        self.variation = variation
 
     @property
     def name(self) -> str:
@@ -154,18 +260,91 @@ class Task(abc.ABC):
 
     @abc.abstractmethod
     def success(self, model, data) -> bool:
-        """Whether the task is achieved in the current state."""
+        """Whether the task is achieved in the current state (the environment also fails a broken object)."""
 
     @abc.abstractmethod
-    def expert(self, placement: Placement) -> "ExpertPlan":
-        """The scripted expert's plan for an episode starting at ``placement`` (privileged knowledge)."""
+    def expert(self, placement: Placement, physics: Physics | None = None) -> "ExpertPlan":
+        """The scripted expert's plan for an episode starting at ``placement`` (privileged knowledge). With
+        ``physics`` (privileged too) the plan may adapt its grip to the object; without it, it grips for the
+        nominal physics (the demonstration)."""
+
+    # ------------------------------------------------------------------------------------------ progress
+    def progress(self, model, data) -> Callable[[], float]:
+        """Called right after a reset: returns a function of the current state giving the task's progress in
+        [0, 1] (privileged state, for reward-quality reports). The default is 1 on success, else 0."""
+        return lambda: float(self.success(model, data))
+
+    # ------------------------------------------------------------------------------------------ conditions
+    @property
+    def nominal_physics(self) -> Physics | None:
+        return self.config.nominal_physics
 
     def sample_placement(self, rng: np.random.Generator) -> Placement:
-        return self.config.train_placements.sample(self.config.nominal, rng)
+        rng_range = self.config.jitter_placements if self.variation == "physics" else self.config.train_placements
+        return rng_range.sample(self.config.nominal, rng)
+
+    def sample_physics(self, rng: np.random.Generator) -> Physics | None:
+        r = self.config.physics_range
+        return self.nominal_physics if r is None else r.sample(rng)
+
+    def sample_condition(self, rng: np.random.Generator) -> Condition:
+        """A training condition of this task's variation regime: placement, then hidden physics, from ``rng``."""
+        p = self.sample_placement(rng)
+        return Condition(p, self.sample_physics(rng))
+
+    def eval_placements(self) -> tuple[Placement, ...]:
+        if self.variation == "physics" and self.config.jitter_eval_placements:
+            return self.config.jitter_eval_placements
+        return self.config.eval_placements
+
+    def eval_conditions(self) -> tuple[Condition, ...]:
+        """The regime's 10 fixed evaluation conditions: evaluation placement k with evaluation physics k
+        (:meth:`PhysicsRange.eval_grid`)."""
+        r = self.config.physics_range
+        phys = r.eval_grid() if r is not None else (self.nominal_physics,) * 10
+        return tuple(Condition(p, f) for p, f in zip(self.eval_placements(), phys))
 
     def jitter(self, placement: Placement, rng: np.random.Generator) -> Placement:
         j = np.asarray(self.config.placement_jitter, dtype=float)
         return Placement.from_array(placement.as_array() + rng.uniform(-j, j))
+
+    # ------------------------------------------------------------------------------------------ hidden physics
+    def object_body_id(self, model) -> int:
+        from .._mujoco import mujoco
+
+        return mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, self.config.object_body)
+
+    def apply_physics(self, model, physics: Physics | None) -> None:
+        """Write ``physics`` into ``model`` (object mass, inertia scaled with it, friction of its geoms). The
+        environment restores the compiled model's values before every call."""
+        if physics is None or not self.config.object_body:
+            return
+        bid = self.object_body_id(model)
+        ratio = physics.mass / float(model.body_mass[bid])
+        model.body_mass[bid] *= ratio
+        model.body_inertia[bid] *= ratio
+        geoms = np.flatnonzero(model.geom_bodyid == bid)
+        model.geom_friction[geoms, 0] = physics.friction
+
+    def mark_broken(self, model) -> None:
+        """Make a broken object look broken (dark grey) in the camera image."""
+        bid = self.object_body_id(model)
+        model.geom_rgba[np.flatnonzero(model.geom_bodyid == bid)] = (0.15, 0.15, 0.15, 1.0)
+
+    # ------------------------------------------------------------------------------------------ identity
+    def fingerprint(self) -> str:
+        """A short hash of what the task's demonstrations depend on: the task's module source, the shared task
+        and scene code, the hand model, the configuration and the variation. Demo caches key on it."""
+        root = Path(__file__).resolve().parents[1]
+        h = hashlib.sha256()
+        for f in (inspect.getsourcefile(type(self)), root / "tasks" / "base.py", root / "tasks" / "common.py",
+                  root / "tasks" / "geometry.py", root / "envs" / "scene.py", root / "envs" / "dexterous_env.py",
+                  root / "robot" / "model.py"):
+            if f is not None and Path(f).is_file():
+                h.update(Path(f).read_bytes())
+        h.update(repr(self.config).encode())
+        h.update(self.variation.encode())
+        return h.hexdigest()[:12]
 
 
 @dataclass

@@ -5,8 +5,10 @@ from __future__ import annotations
 import numpy as np
 
 from .._mujoco import mujoco
-from .base import ExpertPlan, Placement, PlacementRange, Task, TaskConfig
+from .base import ExpertPlan, Physics, Placement, PlacementRange, Task, TaskConfig
+from .common import ring_offsets
 from .geometry import wrist_pose_for_grasp
+from .registry import register_task
 
 # Scripted expert: hand poses (16 joints, paper order) and the grasp point between thumb and middle finger.
 _REST = [0.0, 0.3, 0.3, 0.3]
@@ -34,9 +36,6 @@ CUP_HEIGHT = 0.06
 
 
 class PegInsertion(Task):
-    def __init__(self, config: TaskConfig):
-        self.config = config
-
     def objects_xml(self) -> str:
         walls = []
         n = 12
@@ -73,7 +72,14 @@ class PegInsertion(Task):
         inside = np.hypot(p[0] - CUP_POS[0], p[1] - CUP_POS[1]) < CUP_INNER_RADIUS
         return bool(inside and p[2] < CUP_HEIGHT + PEG_HALF_HEIGHT * 0.5)
 
-    def expert(self, placement: Placement) -> ExpertPlan:
+    def progress(self, model, data):
+        """1 − min(1, |p − g| / |p₀ − g|): p the peg centre, g its centre when standing in the cup, p₀ at reset."""
+        bid = self.object_body_id(model)
+        goal = np.array([CUP_POS[0], CUP_POS[1], PEG_HALF_HEIGHT + 0.006])
+        d0 = max(float(np.linalg.norm(data.xpos[bid] - goal)), 1e-3)
+        return lambda: float(1.0 - min(1.0, np.linalg.norm(data.xpos[bid] - goal) / d0))
+
+    def expert(self, placement: Placement, physics: Physics | None = None) -> ExpertPlan:
         """Reach over the peg, put the thumb behind it, push it onto the thumb with index and middle finger,
         squeeze, lift, carry it over the cup, lower and let go."""
         p = (placement.x, placement.y)
@@ -100,16 +106,6 @@ class PegInsertion(Task):
         return ExpertPlan(times, actions)
 
 
-def _ring(radii, yaw: float = 0.0) -> tuple[Placement, ...]:
-    """Ten evaluation offsets on two rings around the nominal placement."""
-    out = []
-    for k in range(10):
-        r = radii[k % 2]
-        a = 2 * np.pi * k / 10 + 0.3
-        out.append((r * np.cos(a), r * np.sin(a), yaw * (1 if k % 3 == 0 else -1 if k % 3 == 1 else 0)))
-    return tuple(out)
-
-
 NOMINAL = Placement(0.06, -0.08)
 CONFIG = TaskConfig(
     name="peg_insertion",
@@ -117,13 +113,16 @@ CONFIG = TaskConfig(
     episode_length=95,
     nominal=NOMINAL,
     train_placements=PlacementRange(dx=(-0.05, 0.05), dy=(-0.05, 0.05), min_offset=0.02),
-    eval_placements=tuple(Placement(NOMINAL.x + dx, NOMINAL.y + dy, 0.0) for dx, dy, _ in _ring((0.03, 0.045))),
+    eval_placements=tuple(Placement(NOMINAL.x + dx, NOMINAL.y + dy, 0.0) for dx, dy, _ in ring_offsets((0.03, 0.045))),
     # The paper learns the base joints of all fingers; placements here move the peg by up to 5 cm, which
     # finger joints alone cannot reach, so the residual also moves the wrist in the table plane.
     residual_dims=(0, 4, 8, 12, 16, 17),
     hand_offset_scale=0.1,
     arm_offset_scale=0.05,
     object_height=PEG_HALF_HEIGHT,
+    object_body="peg",
     home_joints=tuple(OPEN),
     home_arm=tuple(wrist_pose_for_grasp((NOMINAL.x, NOMINAL.y, GRASP_HEIGHT + 0.15), GRASP_POINT)),
 )
+
+register_task(CONFIG)(PegInsertion)

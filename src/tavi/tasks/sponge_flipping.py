@@ -5,8 +5,10 @@ from __future__ import annotations
 import numpy as np
 
 from .._mujoco import mujoco
-from .base import ExpertPlan, Placement, PlacementRange, Task, TaskConfig
+from .base import ExpertPlan, Physics, Placement, PlacementRange, Task, TaskConfig
+from .common import ring_offsets, touches_hand
 from .geometry import wrist_pose_for_grasp
+from .registry import register_task
 
 #: Sponge half extents (m): length along its x (the pinch axis), width along y (its height once on its side),
 #: thickness along z.
@@ -30,11 +32,7 @@ PLACE_HEIGHT = SPONGE_HALF[1] + 0.0035
 RETRACT_HEIGHT = 0.32
 
 
-
 class SpongeFlipping(Task):
-    def __init__(self, config: TaskConfig):
-        self.config = config
-
     def objects_xml(self) -> str:
         hx, hy, hz = SPONGE_HALF
         return (
@@ -56,9 +54,14 @@ class SpongeFlipping(Task):
         thickness_axis = data.xmat[bid].reshape(3, 3)[:, 2]
         z = data.xpos[bid][2]
         on_side = abs(thickness_axis[2]) < 0.25 and abs(z - SPONGE_HALF[1]) < 0.006
-        return bool(on_side and not _touches_hand(model, data, bid))
+        return bool(on_side and not touches_hand(model, data, bid))
 
-    def expert(self, placement: Placement) -> ExpertPlan:
+    def progress(self, model, data):
+        """1 − |z component of the sponge's thickness axis|: 0 lying flat, 1 standing on its side."""
+        bid = self.object_body_id(model)
+        return lambda: float(np.clip(1.0 - abs(data.xmat[bid].reshape(3, 3)[2, 2]), 0.0, 1.0))
+
+    def expert(self, placement: Placement, physics: Physics | None = None) -> ExpertPlan:
         """Pinch the sponge end to end between thumb and index finger, lift it, roll the wrist a quarter turn
         about the pinch axis, set the sponge down on its side and let go."""
         c = (placement.x, placement.y)
@@ -87,22 +90,8 @@ class SpongeFlipping(Task):
         return ExpertPlan(times, actions)
 
 
-def _touches_hand(model, data, body_id: int) -> bool:
-    root = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, "hand_root")
-    for c in data.contact[: data.ncon]:
-        b1, b2 = model.geom_bodyid[c.geom1], model.geom_bodyid[c.geom2]
-        if body_id in (b1, b2):
-            other = b2 if b1 == body_id else b1
-            if model.body_rootid[other] == root:
-                return True
-    return False
-
-
 NOMINAL = Placement(0.06, 0.0, 0.0)
-_EVAL_OFFSETS = tuple(
-    (r * np.cos(2 * np.pi * k / 10 + 0.3), r * np.sin(2 * np.pi * k / 10 + 0.3), (0.12, -0.12, 0.0)[k % 3])
-    for k, r in enumerate((0.025, 0.04) * 5)
-)
+_EVAL_OFFSETS = ring_offsets((0.025, 0.04), yaw=0.12)
 CONFIG = TaskConfig(
     name="sponge_flipping",
     description="A sponge lying flat on the table must end balanced on its side.",
@@ -116,9 +105,12 @@ CONFIG = TaskConfig(
     hand_offset_scale=0.3,
     arm_offset_scale=0.04,
     object_height=SPONGE_HALF[2],
+    object_body="sponge",
     # Only used when an ablation adds the wrist's rotation dims (19-21): turn about the pinch point.
     arm_rotation_scale=0.5,
     rotation_pivot=tuple(GRASP_POINT),
     home_joints=tuple(OPEN),
     home_arm=tuple(wrist_pose_for_grasp((NOMINAL.x, NOMINAL.y, GRASP_HEIGHT + 0.15), GRASP_POINT)),
 )
+
+register_task(CONFIG)(SpongeFlipping)
