@@ -26,8 +26,9 @@ and its hidden physics (mass, friction, the normal force at which it breaks). ``
 uses ``c``; ``reset(options={"placement": p})`` uses ``p`` with the task's nominal physics (the demonstration's);
 with neither, the task samples a condition of its variation regime from the episode's seed. The hidden values are
 not in the observation or the info: only the privileged attribute :attr:`TaviEnv.condition` holds them (for
-experts and evaluation). If the hand presses the object harder than its ``break_force`` (total normal force,
-checked every 20 ms), the object breaks: it turns dark grey and the episode fails (``info["broken"]``).
+experts and evaluation). If the hand presses the object harder than its ``break_force`` (total normal force of the
+hand on the object, sampled every 20 ms and averaged over the 0.1 s control period: a sustained squeeze, not an
+impact), the object breaks: it turns dark grey and the episode fails (``info["broken"]``).
 """
 
 from __future__ import annotations
@@ -144,6 +145,8 @@ class TaviEnv(gym.Env):
         #: Privileged: the episode's condition (placement requested and hidden physics). Not for policies.
         self.condition: Condition = Condition(self.config.nominal, self.task.nominal_physics)
         self.broken = False
+        #: Privileged: the hand's total normal force on the object (N), averaged over the last control period.
+        self.grip_force = 0.0
         self._break_force = math.inf
         self._step = 0
         self._target = np.zeros(ACTION_DIM)
@@ -169,7 +172,9 @@ class TaviEnv(gym.Env):
         for k, v in self._model0.items():
             getattr(m, k)[:] = v
         self.task.apply_physics(m, cond.physics)
+        mujoco.mj_setConst(m, d)  # derived constants (inverse weights, subtree masses) follow the new masses
         self.broken = False
+        self.grip_force = 0.0
         self._break_force = cond.physics.break_force if cond.physics is not None else math.inf
         mujoco.mj_resetData(m, d)
         home_arm = np.asarray(self.config.home_arm, dtype=float)
@@ -193,6 +198,7 @@ class TaviEnv(gym.Env):
         per_chunk = SUBSTEPS // _CHUNKS
         sensor_bit = int(mujoco.mjtDisableBit.mjDSBL_SENSOR)
         hook = self._substep_hook
+        grip = 0.0
         for c in range(_CHUNKS):
             w = (c + 1) / _CHUNKS
             d.mocap_pos[0] = (1 - w) * p0 + w * target[16:19]
@@ -209,19 +215,20 @@ class TaviEnv(gym.Env):
                 m.opt.disableflags &= ~sensor_bit
                 if c == _CHUNKS - 1:
                     mujoco.mj_step(m, d)
-            self._check_break()
+            grip += self._grip_now()
+        self.grip_force = grip / _CHUNKS
+        if not self.broken and self.grip_force > self._break_force:
+            self.broken = True
+            self.task.mark_broken(m)
         self._target = target
         self._step += 1
         truncated = self._step >= self.config.episode_length
         return self._observation(), 0.0, False, truncated, self._info()
 
-    def _check_break(self) -> None:
-        if self.broken or self._object < 0 or not math.isfinite(self._break_force):
-            return
-        normal, _ = hand_contact_force(self.model, self.data, self._object)
-        if normal > self._break_force:
-            self.broken = True
-            self.task.mark_broken(self.model)
+    def _grip_now(self) -> float:
+        if self._object < 0:
+            return 0.0
+        return hand_contact_force(self.model, self.data, self._object)[0]
 
     # ----------------------------------------------------------------------------------------------- observation
     def _observation(self) -> dict[str, np.ndarray]:

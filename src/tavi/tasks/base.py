@@ -76,48 +76,49 @@ class PlacementRange:
 @dataclass(frozen=True)
 class Physics:
     """Hidden physical properties of the task's manipulated object for one episode: what the pads feel and the
-    camera cannot see.
+    camera cannot see. All privileged: policies never get them.
 
     Attributes:
         mass: kg.
-        friction: sliding friction coefficient of the object's surface (MuJoCo uses the larger of the two
-            touching geoms' coefficients; the hand's pads are set lower than any object value, see the task).
-        break_force: N; the object breaks (the episode fails, the object turns dark) when the total normal force
-            of the hand on it exceeds this. ``inf``: it never breaks.
+        friction: sliding friction coefficient of the object's surface (the object's geoms have a higher contact
+            priority than the hand's, so this is the coefficient of every contact it makes).
+        grip: N; the sustained total normal force of the hand at which the task's grasp just holds the object
+            (``inf`` when the task defines none).
+        break_force: N; the object breaks (the episode fails, the object turns dark) when the hand's total normal
+            force on it, averaged over a control period, exceeds this. ``inf``: it never breaks.
     """
 
     mass: float
     friction: float
+    grip: float = math.inf
     break_force: float = math.inf
 
     def __post_init__(self):
-        for f in ("mass", "friction", "break_force"):
+        for f in ("mass", "friction", "grip", "break_force"):
             object.__setattr__(self, f, float(getattr(self, f)))
-        if not (self.mass > 0 and self.friction > 0 and self.break_force > 0):
+        if not (self.mass > 0 and self.friction > 0 and self.grip > 0 and self.break_force > 0):
             raise ValueError(f"physics values must be positive, got {self}")
-
-    @property
-    def grip_needed(self) -> float:
-        """N: the total normal force at which friction just carries the object's weight, m g / μ."""
-        return self.mass * GRAVITY / self.friction
 
 
 @dataclass(frozen=True)
 class PhysicsRange:
     """Per-episode distribution of the hidden physics.
 
-    ``mass`` is log-uniform in [lo, hi] (kg), ``friction`` uniform in [lo, hi]; the object breaks above
-    ``break_factor`` × the grip it needs (m g / μ), so no single grip suits every object: a grip firm enough for
-    a heavy, slippery one crushes a light, grippy one.
+    ``mass`` is log-uniform in [lo, hi] (kg), ``friction`` uniform in [lo, hi]. The grip the task's grasp needs
+    is ``grip_base + grip_slope · m g / μ`` (N; a fit measured for the task's grasp, see docs/touch.md), and the
+    object breaks above ``break_factor`` × that grip: a grip firm enough for a heavy, slippery object crushes a
+    light, grippy one, so no single grip suits every object.
     """
 
     mass: tuple[float, float]
     friction: tuple[float, float]
+    grip_base: float = 0.0
+    grip_slope: float = 1.0
     break_factor: float = math.inf
 
     def make(self, mass: float, friction: float) -> Physics:
-        p = Physics(mass, friction)
-        return Physics(mass, friction, self.break_factor * p.grip_needed)
+        grip = self.grip_base + self.grip_slope * mass * GRAVITY / friction
+        return Physics(mass, friction, grip, self.break_factor * grip)
 
     def sample(self, rng: np.random.Generator) -> Physics:
         m = float(np.exp(rng.uniform(np.log(self.mass[0]), np.log(self.mass[1]))))

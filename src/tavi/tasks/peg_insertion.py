@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from .._mujoco import mujoco
-from .base import ExpertPlan, Physics, Placement, PlacementRange, Task, TaskConfig
+from .base import GRAVITY, ExpertPlan, Physics, PhysicsRange, Placement, PlacementRange, Task, TaskConfig
 from .common import ring_offsets
 from .geometry import wrist_pose_for_grasp
 from .registry import register_task
@@ -14,15 +14,40 @@ from .registry import register_task
 _REST = [0.0, 0.3, 0.3, 0.3]
 _FINGERS_OPEN = [0.0, 0.4, 1.0, 0.3]
 _FINGERS_CLOSED = [0.0, 1.0, 1.4, 1.0]
+# The middle finger where it touches the peg, its MCP joint (j1) at 0.83 rad: the squeeze adds to j1.
+_MIDDLE_TOUCH = [0.0, 0.83, 1.29, 0.97]
 _THUMB_OPEN = [1.3, 0.53, 0.4, 0.3]
 _THUMB_BACKSTOP = [1.4, 0.63, 0.42, 1.72]  # tip behind the peg: the peg is pushed against it, so it cannot topple
-_THUMB_CLOSED = [1.3, 0.53, 1.1, 1.2]
+# The thumb where it touches the peg, its j1 at 0.78 rad: the squeeze subtracts from j1 (closing it on the peg).
+_THUMB_TOUCH = [1.36, 0.78, 1.07, 1.23]
 OPEN = np.array(_FINGERS_OPEN * 2 + _REST + _THUMB_OPEN)
 BACKSTOP = np.array(_FINGERS_OPEN * 2 + _REST + _THUMB_BACKSTOP)
-PRESSED = np.array(_FINGERS_CLOSED * 2 + _REST + _THUMB_BACKSTOP)
-CLOSED = np.array(_FINGERS_CLOSED * 2 + _REST + _THUMB_CLOSED)
+#: The squeeze direction in joint space (16,): middle MCP (dim 5) closes, thumb j1 (dim 13) closes. A squeeze
+#: ``s`` (rad) puts both servos ``s`` past where they touch the peg: grip ≈ kp · s / lever per side.
+SQUEEZE_DIRECTION = np.zeros(16)
+SQUEEZE_DIRECTION[5], SQUEEZE_DIRECTION[13] = 1.0, -1.0
+#: The squeeze (rad) when the physics define no grip (the demonstration uses :func:`squeeze_for` the nominal peg,
+#: which is light and grippy: too light a grip for most pegs).
+NOMINAL_SQUEEZE = 0.0
+
+
+def pressed_pose(squeeze: float = NOMINAL_SQUEEZE) -> np.ndarray:
+    """Index and middle finger pushed onto the thumb backstop, the middle finger ``squeeze`` past the peg."""
+    q = np.array(_FINGERS_CLOSED + _MIDDLE_TOUCH + _REST + _THUMB_BACKSTOP)
+    q[5] += squeeze
+    return q
+
+
+def closed_pose(squeeze: float = NOMINAL_SQUEEZE) -> np.ndarray:
+    """The pinch: thumb and middle finger each ``squeeze`` rad past where they touch the peg."""
+    return np.array(_FINGERS_CLOSED + _MIDDLE_TOUCH + _REST + _THUMB_TOUCH) + squeeze * SQUEEZE_DIRECTION
+
+
+PRESSED = pressed_pose()
+CLOSED = closed_pose()
 GRASP_POINT = np.array([0.07, 0.0, 0.0])  # palm frame: 7 cm palmar of the knuckles, where thumb and middle meet
 GRASP_HEIGHT = 0.05
+TEST_LIFT = 0.012  # the lift starts slowly: 1.2 cm in 0.6 s, time for a slipping grip to be felt and firmed
 CARRY_HEIGHT = 0.17
 RELEASE_HEIGHT = 0.10
 RETRACT_HEIGHT = 0.32
@@ -54,7 +79,7 @@ class PegInsertion(Task):
             f'{"".join(walls)}</body>'
             f'<body name="peg" pos="0 0 {PEG_HALF_HEIGHT}"><freejoint name="peg"/>'
             f'<geom name="peg_geom" type="cylinder" size="{PEG_RADIUS} {PEG_HALF_HEIGHT}" mass="0.05" '
-            f'rgba="0.85 0.2 0.15 1" friction="1 0.01 0.001" condim="4"/></body>'
+            f'rgba="0.85 0.2 0.15 1" friction="1 0.01 0.001" condim="4" priority="1"/></body>'
         )
 
     def _peg_qpos_adr(self, model) -> int:
@@ -81,7 +106,15 @@ class PegInsertion(Task):
 
     def expert(self, placement: Placement, physics: Physics | None = None) -> ExpertPlan:
         """Reach over the peg, put the thumb behind it, push it onto the thumb with index and middle finger,
-        squeeze, lift, carry it over the cup, lower and let go."""
+        squeeze, lift (slowly at first), carry it over the cup, lower and let go.
+
+        The squeeze is :func:`squeeze_for` the nominal physics with :data:`DEMO_MARGIN` (the demonstration's), or
+        with ``physics`` the one for that object (privileged)."""
+        if physics is None:
+            sq = squeeze_for(self.config.nominal_physics, DEMO_MARGIN)
+        else:
+            sq = squeeze_for(physics)
+        pressed, closed = pressed_pose(sq), closed_pose(sq)
         p = (placement.x, placement.y)
         cup = CUP_POS
         home = np.asarray(self.config.home_arm)
@@ -90,14 +123,15 @@ class PegInsertion(Task):
             (1.0, OPEN, (*p, GRASP_HEIGHT + 0.12)),
             (2.2, OPEN, (*p, GRASP_HEIGHT)),
             (2.8, BACKSTOP, (*p, GRASP_HEIGHT)),
-            (3.6, PRESSED, (*p, GRASP_HEIGHT)),
-            (4.0, CLOSED, (*p, GRASP_HEIGHT)),
-            (5.0, CLOSED, (*p, CARRY_HEIGHT)),
-            (6.4, CLOSED, (*cup, CARRY_HEIGHT)),
-            (7.2, CLOSED, (*cup, RELEASE_HEIGHT)),
-            (7.7, OPEN, (*cup, RELEASE_HEIGHT)),
-            (8.2, OPEN, (*cup, RELEASE_HEIGHT + 0.05)),
-            (9.0, OPEN, (*cup, RETRACT_HEIGHT)),  # hand out of the camera's view: the last frames show the result
+            (3.6, pressed, (*p, GRASP_HEIGHT)),
+            (4.0, closed, (*p, GRASP_HEIGHT)),
+            (4.6, closed, (*p, GRASP_HEIGHT + TEST_LIFT)),
+            (5.4, closed, (*p, CARRY_HEIGHT)),
+            (6.6, closed, (*cup, CARRY_HEIGHT)),
+            (7.4, closed, (*cup, RELEASE_HEIGHT)),
+            (7.9, OPEN, (*cup, RELEASE_HEIGHT)),
+            (8.4, OPEN, (*cup, RELEASE_HEIGHT + 0.05)),
+            (9.2, OPEN, (*cup, RETRACT_HEIGHT)),  # hand out of the camera's view: the last frames show the result
         ]
         times = np.array([k[0] for k in keys])
         actions = np.array(
@@ -106,6 +140,23 @@ class PegInsertion(Task):
         return ExpertPlan(times, actions)
 
 
+#: The least squeeze (rad) that holds a peg, s = a + b · m g / μ (a fit to the expert's plan on 20-300 g pegs,
+#: friction 0.7-1.0; docs/touch.md), and the privileged expert's margin above it.
+_SQUEEZE_FIT = (-0.07, 0.05)
+SQUEEZE_MARGIN = 0.03
+#: The demonstrator squeezes just enough for the nominal peg: a smaller margin than the privileged expert's.
+DEMO_MARGIN = 0.01
+
+
+def squeeze_for(physics: Physics, margin: float = SQUEEZE_MARGIN) -> float:
+    """The privileged expert's squeeze (rad) for an object: ``margin`` above the least that holds it."""
+    a, b = _SQUEEZE_FIT
+    return float(a + b * physics.mass * GRAVITY / physics.friction + margin)
+
+
+#: Hidden physics of the peg: 30-400 g (log-uniform), friction 0.7-1.0; the pinch needs 4 N + 3 m g / μ of
+#: grip (measured), and the peg breaks above 1.5 × that.
+PHYSICS = PhysicsRange(mass=(0.03, 0.4), friction=(0.7, 1.0), grip_base=4.0, grip_slope=3.0, break_factor=1.5)
 NOMINAL = Placement(0.06, -0.08)
 CONFIG = TaskConfig(
     name="peg_insertion",
@@ -114,13 +165,20 @@ CONFIG = TaskConfig(
     nominal=NOMINAL,
     train_placements=PlacementRange(dx=(-0.05, 0.05), dy=(-0.05, 0.05), min_offset=0.02),
     eval_placements=tuple(Placement(NOMINAL.x + dx, NOMINAL.y + dy, 0.0) for dx, dy, _ in ring_offsets((0.03, 0.045))),
-    # The paper learns the base joints of all fingers; placements here move the peg by up to 5 cm, which
-    # finger joints alone cannot reach, so the residual also moves the wrist in the table plane.
-    residual_dims=(0, 4, 8, 12, 16, 17),
-    hand_offset_scale=0.1,
+    # The paper learns the base joints of all fingers: here each finger's MCP flexion (j1) and the thumb's j1,
+    # the joints that squeeze the peg (SQUEEZE_DIRECTION). Placements move the peg by up to 5 cm, which finger
+    # joints alone cannot reach, so the residual also moves the wrist in the table plane. 0.3 rad at kp 3 spans
+    # a light touch to the torque limit.
+    residual_dims=(1, 5, 9, 13, 16, 17),
+    hand_offset_scale=0.3,
     arm_offset_scale=0.05,
     object_height=PEG_HALF_HEIGHT,
     object_body="peg",
+    nominal_physics=PHYSICS.make(0.03, 1.0),  # the demonstration: a light, grippy peg
+    physics_range=PHYSICS,
+    jitter_eval_placements=tuple(
+        Placement(NOMINAL.x + dx, NOMINAL.y + dy, 0.0) for dx, dy, _ in ring_offsets((0.002, 0.004))
+    ),
     home_joints=tuple(OPEN),
     home_arm=tuple(wrist_pose_for_grasp((NOMINAL.x, NOMINAL.y, GRASP_HEIGHT + 0.15), GRASP_POINT)),
 )
