@@ -51,3 +51,8 @@ def image_encoder(tmp_path_factory):
     path = tmp_path_factory.mktemp("enc") / "image.pt"
     save_encoder(Encoder({"modality": "image", "backbone": "small_cnn", "image_size": 84, "out_dim": 16}), path)
     return str(path)
+
+
+def pytest_configure(config):
+    # Registered here until the lead registers it project-wide (pyproject); harmless if registered twice.
+    config.addinivalue_line("markers", "slow: long integration tests (deselect with -m 'not slow')")

@@ -8,6 +8,7 @@ import pytest
 from tavi.envs import TaviEnv
 from tavi.evaluation import ExpertPolicy, OpenLoopPolicy, evaluate, run_episode
 from tavi.tasks import TASK_NAMES, Placement, make_task
+from tavi.tasks.touch import PrivilegedExpertPolicy
 
 TASKS = list(TASK_NAMES)  # every registered task
 
@@ -52,17 +53,25 @@ def test_expert_touches_the_object_with_its_pads(env):
     assert np.abs(ep.observations[0]["tactile"]).sum() == 0, "pads read a force before anything was touched"
 
 
-def test_open_loop_replay_fails_where_the_expert_succeeds(env):
+@pytest.mark.slow
+@pytest.mark.parametrize("variation", ["full", "physics"])
+def test_open_loop_replay_fails_where_the_privileged_expert_succeeds(env, variation):
+    """The bars of issue 13 §1 on the regime's evaluation conditions: the privileged expert (it knows the
+    placement and the hidden physics) ≥ 9/10 where the task has hidden physics (≥ 8/10 otherwise), open-loop
+    replay of the demonstration ≤ 3/10."""
+    if variation == "physics" and env.config.physics_range is None:
+        pytest.skip("no hidden physics in this task: the physics regime is the nominal task")
+    env = TaviEnv(make_task(env.config.name, variation=variation), render_image=False)
     demo = _demo(env)
     replay = OpenLoopPolicy(np.asarray(demo.actions))
-    expert_res, _ = evaluate(env, ExpertPolicy(env.task), placements="eval", seed=0)
+    expert_res, _ = evaluate(env, PrivilegedExpertPolicy(env), placements="eval", seed=0)
     replay_res, _ = evaluate(env, replay, placements="eval", seed=0)
     assert expert_res.episodes == replay_res.episodes == 10
-    assert expert_res.successes >= 8, expert_res.per_episode
+    assert expert_res.successes >= (9 if env.config.physics_range is not None else 8), expert_res.per_episode
     assert replay_res.successes <= 3, replay_res.per_episode
-    # evaluate() ran at exactly the task's evaluation placements, in order.
+    # evaluate() ran at exactly the regime's evaluation conditions, in order.
     assert [tuple(r["placement"]) for r in replay_res.per_episode] == [
-        (p.x, p.y, p.yaw) for p in env.config.eval_placements
+        (c.placement.x, c.placement.y, c.placement.yaw) for c in env.task.eval_conditions()
     ]
 
 

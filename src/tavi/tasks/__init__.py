@@ -22,7 +22,7 @@ from .base import (
 from .camera import CameraConfig
 from .registry import _REGISTRY, env_id, make_task, register_task, task_names
 
-_NOT_TASKS = {"base", "camera", "common", "geometry", "registry"}
+_NOT_TASKS = {"base", "camera", "common", "geometry", "registry", "touch"}
 for _m in pkgutil.iter_modules(__path__):
     if _m.name not in _NOT_TASKS and not _m.name.startswith("_"):
         importlib.import_module(f"{__name__}.{_m.name}")

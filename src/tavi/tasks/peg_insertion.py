@@ -61,6 +61,9 @@ CUP_HEIGHT = 0.06
 
 
 class PegInsertion(Task):
+    #: The joint-space direction (16,) in which the pinch squeezes the peg (privileged experts, touch checks).
+    grip_direction = SQUEEZE_DIRECTION
+
     def objects_xml(self) -> str:
         walls = []
         n = 12

@@ -1,0 +1,191 @@
+"""Does a task need touch? The checks of issue 13 §1, measured by running the policies.
+
+For each variation regime (``physics``: hidden physics + small placement jitter; ``full``: hidden physics + the
+task's full placement ranges), on the regime's 10 fixed evaluation conditions:
+
+* open-loop replay of the demonstration (recorded at the nominal placement and physics);
+* the privileged expert (knows the hidden physics; ``tavi.tasks.touch.PrivilegedExpertPolicy``);
+* a scripted tactile feedback law (``TactileGripReflex``; reads ``obs["tactile"]`` only);
+* (physics regime) the best constant residual on the paper's finger dims: a grid of offsets, no feedback;
+* whether the first image tells the conditions apart (pixel-identical at the same placement, whatever the physics);
+* proprioceptive leaks: how far ``hand_joints`` / ``arm_pose`` differ between the lightest and the heaviest
+  evaluation object under the same actions, before and after the first touch.
+
+Usage (results go to docs/touch.md):
+
+    MUJOCO_GL=egl PYTHONPATH=src nice -n 10 python benchmarks/touch_needed.py --task peg_insertion --out touch.json
+"""
+
+from __future__ import annotations
+
+import argparse
+import itertools
+import json
+import logging
+import sys
+import time
+
+import numpy as np
+
+log = logging.getLogger("touch_needed")
+
+
+def _counts(res) -> dict:
+    return {"successes": res.successes, "episodes": res.episodes,
+            "broken": sum(r["broken"] for r in res.per_episode),
+            "outcomes": "".join("S" if r["success"] else ("B" if r["broken"] else "-") for r in res.per_episode)}
+
+
+def _demo(env):
+    from tavi.evaluation import ExpertPolicy, run_episode
+
+    ep = run_episode(env, ExpertPolicy(env.task), placement=env.config.nominal, seed=0, record=True)
+    if not ep.success:
+        raise RuntimeError(f"{env.config.name}: the demonstration at the nominal condition failed")
+    return np.asarray(ep.actions)
+
+
+def constant_grid(env, base: np.ndarray, levels: tuple[float, ...], squeeze_levels: tuple[float, ...]) -> dict:
+    """Best constant residual: every combination of ``levels`` (fractions of the hand offset scale) on the
+    task's residual finger dims, and the squeeze direction at ``squeeze_levels`` (rad)."""
+    from tavi.evaluation import evaluate
+    from tavi.tasks.touch import ConstantResidualPolicy, grip_direction
+
+    cfg = env.config
+    dims = [d for d in cfg.residual_dims if d < 16]
+    rows = []
+    for combo in itertools.product(levels, repeat=len(dims)):
+        off = np.zeros(23)
+        off[dims] = np.asarray(combo) * cfg.hand_offset_scale
+        res, _ = evaluate(env, ConstantResidualPolicy(base, off), placements="eval")
+        rows.append({"offset_rad": {int(d): float(v) for d, v in zip(dims, off[dims])}, **_counts(res)})
+    direction = grip_direction(env.task)
+    for s in squeeze_levels if direction is not None else ():
+        off = np.zeros(23)
+        off[:16] = s * direction
+        res, _ = evaluate(env, ConstantResidualPolicy(base, off), placements="eval")
+        rows.append({"squeeze_rad": float(s), **_counts(res)})
+    best = max(rows, key=lambda r: r["successes"])
+    return {"tried": len(rows), "best": best, "rows": rows}
+
+
+def first_image_check(task: str, variation: str) -> dict:
+    """Render the first frame of every evaluation condition and of the same placement at nominal physics."""
+    from tavi.envs import TaviEnv
+    from tavi.tasks import Condition
+
+    env = TaviEnv(task, variation=variation)
+    try:
+        same = []
+        for c in env.task.eval_conditions():
+            a = env.reset(seed=0, options={"condition": c})[0]["image"]
+            b = env.reset(seed=0, options={"condition": Condition(c.placement, env.task.nominal_physics)})[0]["image"]
+            same.append(bool(np.array_equal(a, b)))
+        return {"identical": sum(same), "of": len(same)}
+    finally:
+        env.close()
+
+
+def leak_check(env, base: np.ndarray) -> dict:
+    """Same placement, seed and actions (open-loop replay), lightest vs heaviest evaluation object: the largest
+    proprioceptive difference before any pad is touched, and after (under the privileged expert, carrying)."""
+    from tavi.tasks import Condition
+    from tavi.tasks.touch import PrivilegedExpertPolicy
+
+    conds = sorted(env.task.eval_conditions(), key=lambda c: c.physics.mass)
+    p = env.config.nominal
+    lo, hi = Condition(p, conds[0].physics), Condition(p, conds[-1].physics)
+
+    def rollout(cond, policy):
+        obs, info = env.reset(seed=0, options={"condition": cond})
+        policy.reset(info["placement"])
+        out = []
+        for t in range(env.config.episode_length):
+            obs, *_ = env.step(policy.act(obs, t))
+            out.append((obs["hand_joints"].astype(float), obs["arm_pose"].astype(float),
+                        float(np.abs(obs["tactile"]).sum())))
+        return out
+
+    class Replay:
+        def reset(self, placement):
+            pass
+
+        def act(self, obs, t):
+            return base[min(t, len(base) - 1)]
+
+    a, b = rollout(lo, Replay()), rollout(hi, Replay())
+    first_touch = next(t for t in range(len(a)) if a[t][2] > 0 or b[t][2] > 0)
+    pre_joint = max(float(np.abs(a[t][0] - b[t][0]).max()) for t in range(first_touch))
+    pre_arm = max(float(np.abs(a[t][1] - b[t][1]).max()) for t in range(first_touch))
+    pa, pb = rollout(lo, PrivilegedExpertPolicy(env)), rollout(hi, PrivilegedExpertPolicy(env))
+    held = range(55, 62)  # carrying, before the release
+    sag = max(float(abs(pa[t][1][2] - pb[t][1][2])) for t in held)
+    arm_xyz = max(float(np.abs(pa[t][1][:3] - pb[t][1][:3]).max()) for t in held)
+    return {"masses_kg": [conds[0].physics.mass, conds[-1].physics.mass], "first_touch_step": first_touch,
+            "before_touch_max_joint_diff_rad": pre_joint, "before_touch_max_arm_diff": pre_arm,
+            "carrying_wrist_z_diff_m": sag, "carrying_wrist_xyz_diff_m": arm_xyz}
+
+
+def run(task: str, variations, levels, squeeze_levels) -> dict:
+    from tavi.envs import TaviEnv
+    from tavi.evaluation import OpenLoopPolicy, evaluate
+    from tavi.tasks.touch import PrivilegedExpertPolicy, TactileGripReflex, grip_direction
+
+    out: dict = {"task": task, "date": time.strftime("%Y-%m-%d"), "regimes": {}}
+    for variation in variations:
+        t0 = time.time()
+        env = TaviEnv(task, render_image=False, variation=variation)
+        base = _demo(env)
+        r: dict = {"conditions": [
+            {"placement": [c.placement.x, c.placement.y, c.placement.yaw], "mass_kg": c.physics.mass,
+             "friction": c.physics.friction, "grip_N": c.physics.grip, "break_N": c.physics.break_force}
+            for c in env.task.eval_conditions()]}
+        r["openloop"] = _counts(evaluate(env, OpenLoopPolicy(base), placements="eval")[0])
+        r["privileged_expert"] = _counts(evaluate(env, PrivilegedExpertPolicy(env), placements="eval")[0])
+        direction = grip_direction(env.task)
+        if direction is not None:
+            r["tactile_law"] = _counts(evaluate(env, TactileGripReflex(base, direction), placements="eval")[0])
+        if variation == "physics":
+            r["constant_residual"] = constant_grid(env, base, levels, squeeze_levels)
+            r["leaks"] = leak_check(env, base)
+        r["first_image"] = first_image_check(task, variation)
+        r["seconds"] = round(time.time() - t0, 1)
+        out["regimes"][variation] = r
+        log.info("%s %s: %s", task, variation, {k: v for k, v in r.items() if k not in ("conditions",)})
+    return out
+
+
+def markdown(res: dict) -> str:
+    lines = [f"### {res['task']} ({res['date']})", "",
+             "| regime | open-loop | privileged expert | best constant residual | tactile law | first image identical |",
+             "|---|---|---|---|---|---|"]
+    for v, r in res["regimes"].items():
+        const = r.get("constant_residual", {}).get("best")
+        lines.append(f"| {v} | {r['openloop']['successes']}/10 | {r['privileged_expert']['successes']}/10 | "
+                     f"{'-' if const is None else str(const['successes']) + '/10'} | "
+                     f"{r['tactile_law']['successes'] if 'tactile_law' in r else '-'}/10 | "
+                     f"{r['first_image']['identical']}/{r['first_image']['of']} |")
+    return "\n".join(lines)
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p.add_argument("--task", default="peg_insertion")
+    p.add_argument("--variations", nargs="+", default=["physics", "full"], choices=["physics", "full"])
+    p.add_argument("--levels", nargs="+", type=float, default=[-1 / 3, 0.0, 1 / 3],
+                   help="constant residual grid levels, fractions of the hand offset scale")
+    p.add_argument("--squeeze-levels", nargs="+", type=float,
+                   default=[-0.1, -0.05, -0.025, 0.0, 0.025, 0.05, 0.1, 0.15, 0.2, 0.25])
+    p.add_argument("--out", default=None, help="JSON file for the full results")
+    args = p.parse_args(argv)
+    logging.basicConfig(level=logging.INFO, format="%(message)s")
+    res = run(args.task, args.variations, tuple(args.levels), tuple(args.squeeze_levels))
+    if args.out:
+        with open(args.out, "w") as f:
+            json.dump(res, f, indent=1)
+    print(markdown(res))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

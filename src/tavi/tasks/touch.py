@@ -1,0 +1,84 @@
+"""Policies that check whether a task needs touch (benchmarks/touch_needed.py, docs/touch.md).
+
+* :class:`PrivilegedExpertPolicy` — the scripted expert given the episode's hidden physics (``env.condition``).
+* :class:`ConstantResidualPolicy` — open-loop replay plus one constant offset on the residual dims (no feedback).
+* :class:`TactileGripReflex` — open-loop replay plus a squeeze that grows while the pads' normal force falls
+  (a slip reflex). It reads ``obs["tactile"]`` only: no privileged state.
+
+All act in a :class:`~tavi.envs.TaviEnv` episode like :class:`tavi.evaluation.policies.Policy`.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .base import Placement, Task
+
+
+class PrivilegedExpertPolicy:
+    """The task's scripted expert with the episode's hidden physics, read from ``env.condition`` at each reset
+    (privileged: an upper bound, not a policy that could run on a robot)."""
+
+    name = "privileged_expert"
+
+    def __init__(self, env):
+        self.env = env
+        self._plan = None
+
+    def reset(self, placement: Placement) -> None:
+        self._plan = self.env.task.expert(placement, self.env.condition.physics)
+
+    def act(self, obs: dict, step: int) -> np.ndarray:
+        from ..envs.scene import CONTROL_HZ
+
+        return self._plan.action((step + 1) / CONTROL_HZ)
+
+
+class ConstantResidualPolicy:
+    """Open-loop replay of ``base_actions`` (T, 23) plus ``offset`` (23,) at every step (a constant residual)."""
+
+    name = "constant_residual"
+
+    def __init__(self, base_actions: np.ndarray, offset: np.ndarray):
+        self.base = np.asarray(base_actions, dtype=np.float64)
+        self.offset = np.asarray(offset, dtype=np.float64).reshape(23)
+
+    def reset(self, placement: Placement) -> None:
+        pass
+
+    def act(self, obs: dict, step: int) -> np.ndarray:
+        return self.base[min(step, len(self.base) - 1)] + self.offset
+
+
+class TactileGripReflex:
+    """Open-loop replay plus a feedback squeeze: from step ``start`` to ``stop``, whenever the total normal force
+    on the pads (N, from ``obs["tactile"]``) falls below ``threshold`` × its value one step before (the object
+    slipping out), the squeeze grows by ``delta`` rad along ``direction`` (16,), up to ``max_squeeze``."""
+
+    name = "tactile_grip_reflex"
+
+    def __init__(self, base_actions: np.ndarray, direction: np.ndarray, delta: float = 0.04,
+                 threshold: float = 0.85, start: int = 34, stop: int = 60, max_squeeze: float = 0.25):
+        self.base = np.asarray(base_actions, dtype=np.float64)
+        self.direction = np.asarray(direction, dtype=np.float64).reshape(16)
+        self.delta, self.threshold, self.start, self.stop, self.max_squeeze = delta, threshold, start, stop, max_squeeze
+        self.reset(None)
+
+    def reset(self, placement: Placement | None) -> None:
+        self.squeeze, self._prev = 0.0, None
+
+    def act(self, obs: dict, step: int) -> np.ndarray:
+        if self.start <= step < self.stop:
+            normal = float(np.clip(obs["tactile"][..., 2], 0, None).sum())
+            if self._prev is not None and self._prev > 0.5 and normal < self.threshold * self._prev:
+                self.squeeze = min(self.max_squeeze, self.squeeze + self.delta)
+            self._prev = normal
+        a = self.base[min(step, len(self.base) - 1)].copy()
+        a[:16] += self.squeeze * self.direction
+        return a
+
+
+def grip_direction(task: Task) -> np.ndarray | None:
+    """The task's squeeze direction in joint space (16,), or None if it defines none."""
+    d = getattr(task, "grip_direction", None)
+    return None if d is None else np.asarray(d, dtype=np.float64)
