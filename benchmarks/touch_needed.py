@@ -5,7 +5,9 @@ task's full placement ranges), on the regime's 10 fixed evaluation conditions:
 
 * open-loop replay of the demonstration (recorded at the nominal placement and physics);
 * the privileged expert (knows the hidden physics; ``tavi.tasks.touch.PrivilegedExpertPolicy``);
-* a scripted tactile feedback law (``TactileGripReflex``; reads ``obs["tactile"]`` only);
+* a scripted tactile feedback law (``TactileGripReflex``; reads ``obs["tactile"]`` only) and a proprioceptive
+  load law (``ThumbLoadLaw``; reads ``obs["hand_joints"]``; its mass fit is made on 24 training conditions drawn
+  with seed 1000, never on the evaluation conditions);
 * (physics regime) the best constant residual on the paper's finger dims: a grid of offsets, no feedback;
 * whether the first image tells the conditions apart (pixel-identical at the same placement, whatever the physics);
 * proprioceptive leaks: how far ``hand_joints`` / ``arm_pose`` differ between the lightest and the heaviest
@@ -86,6 +88,24 @@ def first_image_check(task: str, variation: str) -> dict:
         env.close()
 
 
+def fit_thumb_load(env, base: np.ndarray, read: int = 36, joint: int = 14, n: int = 24, seed: int = 1000):
+    """Least-squares fit mass = a + b · (thumb servo error at step ``read``) under open-loop replay, on ``n``
+    training conditions of the env's regime (seed ``seed``)."""
+    rng = np.random.default_rng(seed)
+    xs, ys = [], []
+    for i in range(n):
+        c = env.task.sample_condition(rng)
+        obs, _ = env.reset(seed=seed + i, options={"condition": c})
+        for t in range(read):
+            obs, *_ = env.step(base[t])
+        xs.append(float(base[read - 1][joint] - obs["hand_joints"][joint]))
+        ys.append(c.physics.mass)
+    A = np.c_[np.ones(n), xs]
+    coef, *_ = np.linalg.lstsq(A, np.asarray(ys), rcond=None)
+    rms = float(np.sqrt(np.mean((A @ coef - ys) ** 2)))
+    return (float(coef[0]), float(coef[1])), rms
+
+
 def leak_check(env, base: np.ndarray) -> dict:
     """Same placement, seed and actions (open-loop replay), lightest vs heaviest evaluation object: the largest
     proprioceptive difference before any pad is touched, and after (under the privileged expert, carrying)."""
@@ -129,7 +149,7 @@ def leak_check(env, base: np.ndarray) -> dict:
 def run(task: str, variations, levels, squeeze_levels) -> dict:
     from tavi.envs import TaviEnv
     from tavi.evaluation import OpenLoopPolicy, evaluate
-    from tavi.tasks.touch import PrivilegedExpertPolicy, TactileGripReflex, grip_direction
+    from tavi.tasks.touch import PrivilegedExpertPolicy, TactileGripReflex, ThumbLoadLaw, grip_direction
 
     out: dict = {"task": task, "date": time.strftime("%Y-%m-%d"), "regimes": {}}
     for variation in variations:
@@ -145,6 +165,11 @@ def run(task: str, variations, levels, squeeze_levels) -> dict:
         direction = grip_direction(env.task)
         if direction is not None:
             r["tactile_law"] = _counts(evaluate(env, TactileGripReflex(base, direction), placements="eval")[0])
+        if hasattr(env.task, "grip_offsets"):
+            fit, rms = fit_thumb_load(env, base)
+            law = ThumbLoadLaw(base, env.task, fit)
+            r["thumb_load_law"] = {"fit_mass_kg": {"a": fit[0], "b_per_rad": fit[1], "rms": rms},
+                                   **_counts(evaluate(env, law, placements="eval")[0])}
         if variation == "physics":
             r["constant_residual"] = constant_grid(env, base, levels, squeeze_levels)
             r["leaks"] = leak_check(env, base)
@@ -157,13 +182,15 @@ def run(task: str, variations, levels, squeeze_levels) -> dict:
 
 def markdown(res: dict) -> str:
     lines = [f"### {res['task']} ({res['date']})", "",
-             "| regime | open-loop | privileged expert | best constant residual | tactile law | first image identical |",
-             "|---|---|---|---|---|---|"]
+             "| regime | open-loop | privileged expert | best constant residual | tactile reflex | thumb-load law "
+             "| first image identical |",
+             "|---|---|---|---|---|---|---|"]
     for v, r in res["regimes"].items():
         const = r.get("constant_residual", {}).get("best")
         lines.append(f"| {v} | {r['openloop']['successes']}/10 | {r['privileged_expert']['successes']}/10 | "
                      f"{'-' if const is None else str(const['successes']) + '/10'} | "
                      f"{r['tactile_law']['successes'] if 'tactile_law' in r else '-'}/10 | "
+                     f"{r['thumb_load_law']['successes'] if 'thumb_load_law' in r else '-'}/10 | "
                      f"{r['first_image']['identical']}/{r['first_image']['of']} |")
     return "\n".join(lines)
 
@@ -179,6 +206,7 @@ def main(argv=None) -> int:
     p.add_argument("--out", default=None, help="JSON file for the full results")
     args = p.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(message)s")
+    logging.getLogger("tavi").setLevel(logging.WARNING)  # one line per episode otherwise
     res = run(args.task, args.variations, tuple(args.levels), tuple(args.squeeze_levels))
     if args.out:
         with open(args.out, "w") as f:

@@ -107,33 +107,47 @@ class PegInsertion(Task):
         d0 = max(float(np.linalg.norm(data.xpos[bid] - goal)), 1e-3)
         return lambda: float(1.0 - min(1.0, np.linalg.norm(data.xpos[bid] - goal) / d0))
 
+    def grip_offsets(self, squeeze: float) -> np.ndarray:
+        """(T, 16) hand-target offsets (rad), step by step, that turn the demonstration's squeeze into ``squeeze``
+        (the plan at the nominal placement; T = episode length)."""
+        demo_sq = squeeze_for(self.config.nominal_physics, DEMO_MARGIN)
+        a, b = self._plan(self.config.nominal, squeeze), self._plan(self.config.nominal, demo_sq)
+        ts = (np.arange(self.config.episode_length) + 1) / 10.0
+        return np.array([a.action(t)[:16] - b.action(t)[:16] for t in ts])
+
+    @staticmethod
+    def squeeze_for_load(mass: float) -> float:
+        """The squeeze (rad) for a peg of ``mass`` kg at the lowest friction of the range (what a policy that
+        felt the weight but not the friction would use)."""
+        return squeeze_for(PHYSICS.make(mass, PHYSICS.friction[0]), DEMO_MARGIN)
+
     def expert(self, placement: Placement, physics: Physics | None = None) -> ExpertPlan:
         """Reach over the peg, put the thumb behind it, push it onto the thumb with index and middle finger,
         squeeze, lift (slowly at first), carry it over the cup, lower and let go.
 
         The squeeze is :func:`squeeze_for` the nominal physics with :data:`DEMO_MARGIN` (the demonstration's), or
         with ``physics`` the one for that object (privileged)."""
-        if physics is None:
-            sq = squeeze_for(self.config.nominal_physics, DEMO_MARGIN)
-        else:
-            sq = squeeze_for(physics)
+        sq = squeeze_for(self.config.nominal_physics, DEMO_MARGIN) if physics is None else squeeze_for(physics)
+        return self._plan(placement, sq)
+
+    def _plan(self, placement: Placement, sq: float) -> ExpertPlan:
         pressed, closed = pressed_pose(sq), closed_pose(sq)
         p = (placement.x, placement.y)
         cup = CUP_POS
         home = np.asarray(self.config.home_arm)
         keys = [
             (0.0, OPEN, None),
-            (1.0, OPEN, (*p, GRASP_HEIGHT + 0.12)),
-            (2.2, OPEN, (*p, GRASP_HEIGHT)),
-            (2.8, BACKSTOP, (*p, GRASP_HEIGHT)),
-            (3.6, pressed, (*p, GRASP_HEIGHT)),
-            (4.0, closed, (*p, GRASP_HEIGHT)),
-            (4.6, closed, (*p, GRASP_HEIGHT + TEST_LIFT)),
-            (5.4, closed, (*p, CARRY_HEIGHT)),
-            (6.6, closed, (*cup, CARRY_HEIGHT)),
-            (7.4, closed, (*cup, RELEASE_HEIGHT)),
-            (7.9, OPEN, (*cup, RELEASE_HEIGHT)),
-            (8.4, OPEN, (*cup, RELEASE_HEIGHT + 0.05)),
+            (0.8, OPEN, (*p, GRASP_HEIGHT + 0.12)),
+            (2.0, OPEN, (*p, GRASP_HEIGHT)),
+            (2.6, BACKSTOP, (*p, GRASP_HEIGHT)),
+            (3.4, pressed, (*p, GRASP_HEIGHT)),
+            (4.2, closed, (*p, GRASP_HEIGHT)),  # a slow close: the thumb takes the peg's weight gradually
+            (4.8, closed, (*p, GRASP_HEIGHT + TEST_LIFT)),
+            (5.6, closed, (*p, CARRY_HEIGHT)),
+            (6.8, closed, (*cup, CARRY_HEIGHT)),
+            (7.6, closed, (*cup, RELEASE_HEIGHT)),
+            (8.1, OPEN, (*cup, RELEASE_HEIGHT)),
+            (8.6, OPEN, (*cup, RELEASE_HEIGHT + 0.05)),
             (9.2, OPEN, (*cup, RETRACT_HEIGHT)),  # hand out of the camera's view: the last frames show the result
         ]
         times = np.array([k[0] for k in keys])

@@ -4,6 +4,9 @@
 * :class:`ConstantResidualPolicy` — open-loop replay plus one constant offset on the residual dims (no feedback).
 * :class:`TactileGripReflex` — open-loop replay plus a squeeze that grows while the pads' normal force falls
   (a slip reflex). It reads ``obs["tactile"]`` only: no privileged state.
+* :class:`ThumbLoadLaw` — open-loop replay; at one step of the closing it reads the servo error of a thumb joint
+  (``obs["hand_joints"]`` against its own command: the load the thumb carries, a joint-torque sense), estimates
+  the object's mass from it and re-plans the squeeze for the rest of the episode. Proprioception only.
 
 All act in a :class:`~tavi.envs.TaviEnv` episode like :class:`tavi.evaluation.policies.Policy`.
 """
@@ -75,6 +78,35 @@ class TactileGripReflex:
             self._prev = normal
         a = self.base[min(step, len(self.base) - 1)].copy()
         a[:16] += self.squeeze * self.direction
+        return a
+
+
+class ThumbLoadLaw:
+    """Open-loop replay of ``base_actions``; at step ``read`` the thumb joint ``joint``'s servo error
+    e = command − measured (rad) gives a mass estimate m = max(mass_floor, a + b·e) (``fit`` = (a, b), fitted on
+    training conditions, docs/touch.md); from then on the hand targets get ``task.grip_offsets(squeeze)``, with
+    ``squeeze = task.squeeze_for_load(m) + margin``."""
+
+    name = "thumb_load_law"
+
+    def __init__(self, base_actions: np.ndarray, task: Task, fit: tuple[float, float], read: int = 36,
+                 joint: int = 14, margin: float = 0.02, mass_floor: float = 0.02):
+        self.base = np.asarray(base_actions, dtype=np.float64)
+        self.task, self.fit, self.read, self.joint, self.margin, self.mass_floor = task, fit, read, joint, margin, mass_floor
+        self.reset(None)
+
+    def reset(self, placement: Placement | None) -> None:
+        self._offsets = None
+        self.mass_estimate = None
+
+    def act(self, obs: dict, step: int) -> np.ndarray:
+        if step == self.read:
+            e = float(self.base[step - 1][self.joint] - obs["hand_joints"][self.joint])
+            self.mass_estimate = max(self.mass_floor, self.fit[0] + self.fit[1] * e)
+            self._offsets = self.task.grip_offsets(self.task.squeeze_for_load(self.mass_estimate) + self.margin)
+        a = self.base[min(step, len(self.base) - 1)].copy()
+        if self._offsets is not None:
+            a[:16] += self._offsets[min(step, len(self._offsets) - 1)]
         return a
 
 
