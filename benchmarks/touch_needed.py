@@ -180,6 +180,32 @@ def run(task: str, variations, levels, squeeze_levels) -> dict:
     return out
 
 
+def calibrate(task: str, masses=(0.03, 0.1, 0.2, 0.4), frictions=(0.7, 0.85, 1.0),
+              squeezes=tuple(np.round(np.arange(-0.1, 0.36, 0.05), 3))) -> list[dict]:
+    """The grid behind the peg's squeeze fit (tavi.tasks.peg_insertion._SQUEEZE_FIT): the expert's plan with a
+    given squeeze at the nominal placement, unbreakable pegs; success and the largest sustained grip (N)."""
+    from tavi.envs import TaviEnv
+    from tavi.envs.scene import CONTROL_HZ
+    from tavi.tasks import Condition, Physics
+
+    env = TaviEnv(task, render_image=False, variation="physics")
+    rows = []
+    for m, mu in itertools.product(masses, frictions):
+        for sq in squeezes:
+            obs, info = env.reset(seed=0, options={"condition": Condition(env.config.nominal, Physics(m, mu))})
+            plan = env.task._plan(info["placement"], float(sq))
+            grip = 0.0
+            for t in range(env.config.episode_length):
+                obs, _, _, _, info = env.step(plan.action((t + 1) / CONTROL_HZ))
+                grip = max(grip, env.grip_force)
+            rows.append({"mass": m, "friction": mu, "squeeze": float(sq), "success": bool(info["success"]),
+                         "max_grip_N": round(grip, 2)})
+        row = [r for r in rows if r["mass"] == m and r["friction"] == mu]
+        print(f"m {m:.2f} kg, mu {mu:.2f}, m g/mu {m * 9.81 / mu:4.2f} N: "
+              + " ".join(f"{'S' if r['success'] else '-'}{r['max_grip_N']:4.1f}" for r in row), flush=True)
+    return rows
+
+
 def markdown(res: dict) -> str:
     lines = [f"### {res['task']} ({res['date']})", "",
              "| regime | open-loop | privileged expert | best constant residual | tactile reflex | thumb-load law "
@@ -204,9 +230,14 @@ def main(argv=None) -> int:
     p.add_argument("--squeeze-levels", nargs="+", type=float,
                    default=[-0.1, -0.05, -0.025, 0.0, 0.025, 0.05, 0.1, 0.15, 0.2, 0.25])
     p.add_argument("--out", default=None, help="JSON file for the full results")
+    p.add_argument("--calibrate", action="store_true",
+                   help="only print the squeeze calibration grid (success, max sustained grip) and exit")
     args = p.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(message)s")
     logging.getLogger("tavi").setLevel(logging.WARNING)  # one line per episode otherwise
+    if args.calibrate:
+        calibrate(args.task)
+        return 0
     res = run(args.task, args.variations, tuple(args.levels), tuple(args.squeeze_levels))
     if args.out:
         with open(args.out, "w") as f:

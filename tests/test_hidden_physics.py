@@ -129,13 +129,17 @@ def test_privileged_expert_succeeds_at_nominal_and_at_the_extremes():
 
 
 def test_a_dropped_peg_is_a_failure():
-    """The demonstration's light grip cannot hold the heaviest evaluation peg: it is dropped, not broken."""
+    """The demonstration's light grip cannot hold the heaviest evaluation peg: it is dropped (left on the table,
+    away from the cup, where the final frames show it), not broken."""
+    from tavi.tasks.peg_insertion import CUP_INNER_RADIUS, CUP_POS
+
     env = TaviEnv("peg_insertion", render_image=False, variation="physics")
     heavy = max(env.task.eval_conditions(), key=lambda c: c.physics.mass)
     ep = run_episode(env, OpenLoopPolicy(_demo_actions(env)), seed=0, condition=heavy)
     assert not ep.success and not ep.broken
     bid = env.task.object_body_id(env.model)
-    assert env.data.xpos[bid][2] < 0.03, "the peg is not lying on the table"
+    x, y, z = env.data.xpos[bid]
+    assert np.hypot(x - CUP_POS[0], y - CUP_POS[1]) > 2 * CUP_INNER_RADIUS and z < 0.05, (x, y, z)
 
 
 def test_a_broken_peg_is_a_failure_and_looks_broken():
@@ -181,3 +185,32 @@ def test_variation_regimes_differ_in_placement_only():
     spread = lambda ps: max(np.hypot(p.x - full.config.nominal.x, p.y - full.config.nominal.y) for p in ps)  # noqa: E731
     assert spread(near) <= 0.006 < spread(far)
     assert dataclasses.replace(full.config) == phys.config
+
+
+@pytest.mark.parametrize("task", PHYSICS_TASKS)
+def test_no_proprioceptive_leak_before_the_first_touch(task):
+    """Same seed, placement and actions, lightest vs heaviest evaluation object: hand joints and arm pose are
+    identical at every step until a pad first feels the object."""
+    env = TaviEnv(task, render_image=False, variation="physics")
+    base = _demo_actions(env)
+    conds = sorted(env.task.eval_conditions(), key=lambda c: c.physics.mass)
+    runs = []
+    for c in (conds[0], conds[-1]):
+        obs, _ = env.reset(seed=2, options={"condition": Condition(env.config.nominal, c.physics)})
+        steps = []
+        for t in range(40):
+            obs, *_ = env.step(base[t])
+            steps.append(obs)
+        runs.append(steps)
+    touched = [t for t in range(40) if np.abs(runs[0][t]["tactile"]).sum() + np.abs(runs[1][t]["tactile"]).sum() > 0]
+    assert touched, "no pad touched the object in 40 steps"
+    for t in range(touched[0]):
+        for k in ("hand_joints", "arm_pose"):
+            np.testing.assert_array_equal(runs[0][t][k], runs[1][t][k], err_msg=f"{k} at step {t}")
+
+
+def test_physics_regime_of_a_task_without_hidden_physics_uses_small_jitter():
+    for name in TASK_NAMES:
+        t = make_task(name, variation="physics")
+        n = t.config.nominal
+        assert all(np.hypot(c.placement.x - n.x, c.placement.y - n.y) <= 0.0045 for c in t.eval_conditions())

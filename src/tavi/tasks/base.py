@@ -294,9 +294,18 @@ class Task(abc.ABC):
         return Condition(p, self.sample_physics(rng))
 
     def eval_placements(self) -> tuple[Placement, ...]:
-        if self.variation == "physics" and self.config.jitter_eval_placements:
+        """The regime's 10 evaluation placements: the config's ``eval_placements`` (``full``), its
+        ``jitter_eval_placements`` (``physics``; by default two rings of 2 and 4 mm around the nominal)."""
+        if self.variation == "full":
+            return self.config.eval_placements
+        if self.config.jitter_eval_placements:
             return self.config.jitter_eval_placements
-        return self.config.eval_placements
+        n = self.config.nominal
+        out = []
+        for k in range(10):
+            r, a = (0.002, 0.004)[k % 2], 2 * np.pi * k / 10 + 0.3
+            out.append(Placement(n.x + r * np.cos(a), n.y + r * np.sin(a), n.yaw))
+        return tuple(out)
 
     def eval_conditions(self) -> tuple[Condition, ...]:
         """The regime's 10 fixed evaluation conditions: evaluation placement k with evaluation physics k
