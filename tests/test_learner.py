@@ -156,13 +156,14 @@ def test_executed_offset_reflects_clipping():
     task = make_task("peg_insertion")
     cfg = task.config
     base = np.concatenate([cfg.home_joints, cfg.home_arm])
-    base[0] = HIGH[0] - 0.05  # index j0 near its limit: a +0.1 offset gets clipped
+    d = cfg.residual_dims[0]  # a finger dim of the offset mask
+    base[d] = HIGH[d] - 0.05  # near its limit: a full offset gets clipped
     out = np.zeros(23)
-    out[0] = 1.0
+    out[d] = 1.0
     a = compose_action(base, out, cfg.offset_scale, cfg.offset_mask, LOW, HIGH)
-    assert a[0] == pytest.approx(HIGH[0])
+    assert a[d] == pytest.approx(HIGH[d])
     exe = executed_offset(base, a, out, cfg.offset_scale, cfg.offset_mask)
-    assert exe[0] == pytest.approx(0.05 / cfg.hand_offset_scale)
+    assert exe[d] == pytest.approx(0.05 / cfg.hand_offset_scale)
 
 
 def test_unused_quaternion_dim_must_be_masked():

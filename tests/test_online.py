@@ -139,7 +139,8 @@ def test_reach_window_confines_arm_offsets_to_the_grasp(image_encoder, tmp_path)
     late = np.arange(T) >= np.argmin(w)
     # executed arm offsets are zero once the window has closed; finger offsets are not confined
     assert np.all(tr.buffer.action[:T][late][:, 16:22] == 0)
-    assert np.any(tr.buffer.action[:T][late][:, [0, 4, 8, 12]] != 0)
+    fingers = [d for d in tr.task.config.residual_dims if d < 16]
+    assert np.any(tr.buffer.action[:T][late][:, fingers] != 0)
     with pytest.raises(ValueError, match="arm_offset_window"):
         _cfg(image_encoder, arm_offset_window="sometimes")
 
