@@ -10,7 +10,7 @@ from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
 
-from ..tasks import Placement, Task
+from ..tasks import Condition, Physics, Placement, Task
 from ..tasks.base import ACTION_DIM
 from .scene import CONTROL_HZ
 
@@ -74,6 +74,8 @@ class Episode:
     placement: Placement
     success: bool
     steps: int
+    broken: bool = False
+    physics: Physics | None = None
     observations: list[dict] = field(default_factory=list, repr=False)
     actions: list[np.ndarray] = field(default_factory=list, repr=False)
     frames: list[np.ndarray] = field(default_factory=list, repr=False)
@@ -86,11 +88,16 @@ def run_episode(
     seed: int | None = None,
     record: bool = False,
     video: bool = False,
+    condition: Condition | None = None,
 ) -> Episode:
-    """Roll ``policy`` out for one full episode; success is the task's test at the last step."""
-    obs, info = env.reset(seed=seed, options={"placement": placement})
+    """Roll ``policy`` out for one full episode; success is the task's test at the last step.
+
+    ``condition`` (placement and hidden physics) takes precedence over ``placement`` (which runs at the task's
+    nominal physics); with neither, the environment samples a condition from ``seed``."""
+    options = {"condition": condition} if condition is not None else {"placement": placement}
+    obs, info = env.reset(seed=seed, options=options)
     policy.reset(info["placement"])
-    ep = Episode(placement=info["requested_placement"], success=False, steps=0)
+    ep = Episode(placement=info["requested_placement"], success=False, steps=0, physics=env.condition.physics)
     if record:
         ep.observations.append(obs)
     if video:
@@ -105,5 +112,5 @@ def run_episode(
             ep.actions.append(env.target)
         if video:
             ep.frames.append(env.render())
-    ep.success, ep.steps = bool(info["success"]), step
+    ep.success, ep.steps, ep.broken = bool(info["success"]), step, bool(info.get("broken", False))
     return ep

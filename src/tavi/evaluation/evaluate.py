@@ -1,4 +1,4 @@
-"""Run policies at the evaluation or random placements and count successes."""
+"""Run policies at the evaluation or random conditions (placement + hidden physics) and count successes."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ import numpy as np
 
 from ..envs import TaviEnv
 from ..envs.rollout import Episode, Policy, run_episode
-from ..tasks import Placement
+from ..tasks import Condition, Placement
 
 log = logging.getLogger(__name__)
 
@@ -37,34 +37,47 @@ def evaluate(
     video_episodes: int = 0,
     progress: bool = False,
 ) -> tuple[EvalResult, list[Episode]]:
-    """Evaluate a policy.
+    """Evaluate a policy on conditions (placement + hidden physics) of the env's task and variation regime.
 
     Args:
-        placements: ``"eval"`` for the task's 10 fixed evaluation placements, ``"random"`` for ``episodes``
-            placements drawn from the training distribution with ``seed``.
+        placements: ``"eval"`` for the regime's 10 fixed evaluation conditions (:meth:`Task.eval_conditions`),
+            ``"random"`` for ``episodes`` conditions drawn from the regime's distribution with ``seed``.
         video_episodes: how many of the first episodes keep rendered frames.
         progress: show a bar of the episodes on stderr.
+
+    Each row of ``per_episode`` holds the placement, the hidden physics (mass kg, friction, break force N or None
+    when unbreakable), success and whether the object broke.
     """
     from .._progress import progress_bar
 
     cfg = env.config
+    task = env.task
     if placements == "eval":
-        plist: list[Placement | None] = list(cfg.eval_placements)
-        seeds = [seed] * len(plist)
+        conds: list[Condition] = list(task.eval_conditions())
+        seeds = [seed] * len(conds)
     elif placements == "random":
         if episodes < 1:
             raise ValueError(f"episodes must be at least 1, got {episodes}")
         rng = np.random.default_rng(seed)
-        plist = [cfg.train_placements.sample(cfg.nominal, rng) for _ in range(episodes)]
+        conds = [task.sample_condition(rng) for _ in range(episodes)]
         seeds = [seed + i for i in range(episodes)]
     else:
         raise ValueError(f"placements must be 'eval' or 'random', got {placements!r}")
     rows, kept = [], []
-    for i, (p, s) in enumerate(progress_bar(list(zip(plist, seeds)), progress, desc=f"eval {cfg.name}",
+    for i, (c, s) in enumerate(progress_bar(list(zip(conds, seeds)), progress, desc=f"eval {cfg.name}",
                                             unit="episode")):
-        ep = run_episode(env, policy, placement=p, seed=s, video=i < video_episodes)
-        log.info("%s %s episode %d at %s: %s", cfg.name, policy.name, i, p, "success" if ep.success else "failure")
-        rows.append({"placement": [p.x, p.y, p.yaw], "success": ep.success})
+        ep = run_episode(env, policy, seed=s, video=i < video_episodes, condition=c)
+        p, f = c.placement, c.physics
+        log.info("%s %s episode %d at %s: %s", cfg.name, policy.name, i, c, "success" if ep.success else "failure")
+        rows.append({
+            "placement": [p.x, p.y, p.yaw],
+            "physics": None if f is None else {
+                "mass": f.mass, "friction": f.friction,
+                "break_force": f.break_force if np.isfinite(f.break_force) else None,
+            },
+            "success": ep.success,
+            "broken": ep.broken,
+        })
         kept.append(ep)
     n_ok = sum(r["success"] for r in rows)
     res = EvalResult(cfg.name, policy.name, placements, len(rows), n_ok, n_ok / len(rows), rows)
