@@ -9,7 +9,9 @@ from __future__ import annotations
 
 import base64
 import json
+import os
 import shutil
+import signal
 import subprocess
 import tempfile
 import time
@@ -99,12 +101,12 @@ def check_page(path: str | Path, width: int = 1200, height: int = 1600, timeout:
     if exe is None:
         raise RuntimeError("chromium is not installed")
     url = Path(path).resolve().as_uri()
-    with tempfile.TemporaryDirectory(prefix="tavi-chromium-") as profile:
+    with tempfile.TemporaryDirectory(prefix="tavi-chromium-", ignore_cleanup_errors=True) as profile:
         proc = subprocess.Popen(
             [exe, "--headless=new", "--no-sandbox", "--disable-gpu", "--no-first-run", "--mute-audio",
              "--remote-debugging-port=0", "--remote-allow-origins=*", f"--user-data-dir={profile}",
              f"--window-size={width},{height}", "--allow-file-access-from-files", "about:blank"],
-            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
         try:
             port_file = Path(profile) / "DevToolsActivePort"
             deadline = time.monotonic() + timeout
@@ -140,7 +142,10 @@ def check_page(path: str | Path, width: int = 1200, height: int = 1600, timeout:
                 shot = s.call("Page.captureScreenshot", {"format": "png"})
                 s.drain(0.2)
         finally:
-            proc.kill()
+            try:  # chromium and its helper processes (one session)
+                os.killpg(proc.pid, signal.SIGKILL)
+            except ProcessLookupError:
+                pass
             proc.wait(timeout=10)
     check = PageCheck(images=info["images"], videos=info["videos"], screenshot=base64.b64decode(shot["data"]),
                       text_length=info["text"])

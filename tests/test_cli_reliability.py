@@ -716,7 +716,7 @@ def test_eval_shows_a_progress_bar_unless_no_progress(capsys, monkeypatch):
     ev = importlib.import_module("tavi.evaluation.evaluate")
 
     class _Ep:
-        success, frames = True, []
+        success, broken, frames = True, False, []
 
     monkeypatch.setattr(ev, "run_episode", lambda *a, **k: _Ep())
     monkeypatch.setattr(sys.stderr, "isatty", lambda: True, raising=False)  # bars are for terminals only
@@ -733,7 +733,7 @@ def test_no_progress_bar_when_stderr_is_not_a_terminal(capsys, monkeypatch):
     ev = importlib.import_module("tavi.evaluation.evaluate")
 
     class _Ep:
-        success, frames = True, []
+        success, broken, frames = True, False, []
 
     monkeypatch.setattr(ev, "run_episode", lambda *a, **k: _Ep())
     monkeypatch.setattr(sys.stderr, "isatty", lambda: False, raising=False)
