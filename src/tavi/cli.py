@@ -39,7 +39,7 @@ def cmd_demo(args) -> int:
 
 def cmd_eval(args) -> int:
     from .envs import TaviEnv
-    from .evaluation import ExpertPolicy, OpenLoopPolicy, evaluate
+    from .evaluation import OpenLoopPolicy, evaluate
     from .io import InputError, check_output_dir, check_output_file
     from .pipeline import demo_actions, write_json
 
@@ -53,9 +53,13 @@ def cmd_eval(args) -> int:
             check_output_file(video_dir / f"episode_{i:02d}.mp4", overwrite=args.overwrite)
     if args.demo and args.policy != "openloop":
         raise InputError(f"--demo {args.demo}: only used with --policy openloop, not {args.policy!r}")
-    if args.policy == "expert":
-        env = TaviEnv(args.task, render_image=False, render_mode="rgb_array" if args.video_dir else None)
-        policy = ExpertPolicy(env.task)
+    variation = args.variation or "full"
+    if args.policy == "expert":  # the scripted expert, told each episode's hidden physics (an upper bound)
+        from .tasks.touch import PrivilegedExpertPolicy
+
+        env = TaviEnv(args.task, variation=variation, render_image=False,
+                      render_mode="rgb_array" if args.video_dir else None)
+        policy = PrivilegedExpertPolicy(env)
     elif args.policy == "openloop":
         if args.demo:
             from .data import load_demo
@@ -66,7 +70,8 @@ def cmd_eval(args) -> int:
             actions = demo.actions
         else:
             actions = demo_actions(args.task, seed=args.seed)
-        env = TaviEnv(args.task, render_image=False, render_mode="rgb_array" if args.video_dir else None)
+        env = TaviEnv(args.task, variation=variation, render_image=False,
+                      render_mode="rgb_array" if args.video_dir else None)
         policy = OpenLoopPolicy(actions)
     else:
         from .learner.policy import load_policy
@@ -76,7 +81,7 @@ def cmd_eval(args) -> int:
         policy = load_policy(args.policy)
         if policy.task != args.task:
             raise InputError(f"{args.policy}: trained on {policy.task!r}, not on --task {args.task!r}")
-        env = TaviEnv(args.task, image_size=policy.image_size,
+        env = TaviEnv(args.task, image_size=policy.image_size, variation=args.variation or policy.variation,
                       render_mode="rgb_array" if args.video_dir else None)
     res, episodes = evaluate(env, policy, placements=args.placements, seed=args.seed, episodes=args.episodes,
                              video_episodes=n_video, progress=not args.no_progress)
@@ -226,7 +231,11 @@ def build_parser() -> argparse.ArgumentParser:
     _add_task(e)
     e.add_argument("--policy", required=True, help="openloop | expert | a training run directory")
     e.add_argument("--demo", help="demo.h5 to replay (openloop; default: record the nominal expert demo)")
-    e.add_argument("--placements", choices=("eval", "random"), default="eval")
+    e.add_argument("--placements", choices=("eval", "random"), default="eval",
+                   help="the 10 fixed evaluation conditions, or --episodes random ones drawn with --seed")
+    e.add_argument("--variation", choices=("full", "physics"),
+                   help="variation regime: full (hidden physics + the task's placement ranges) or physics (hidden "
+                        "physics, small placement jitter); default: a trained run's own, else full")
     e.add_argument("--seed", type=at.seed, default=0, help="episode seed (default: %(default)s)")
     e.add_argument("--episodes", type=at.count, default=10,
                    help="number of random placements (default: %(default)s)")

@@ -83,14 +83,8 @@ def action_scale_of(arm_weight: np.ndarray, t: int) -> np.ndarray:
 
 
 def _make_task(config: TrainConfig):
-    """The task in the config's variation regime (``make_task(name, variation=...)`` where tasks have regimes)."""
-    try:
-        return make_task(config.task, variation=config.variation)
-    except TypeError:  # tasks without variation regimes: only the default one exists
-        if config.variation != "full":
-            raise ValueError(f"variation {config.variation!r}: this version's tasks have only the full regime") \
-                from None
-        return make_task(config.task)
+    """The task in the config's variation regime."""
+    return make_task(config.task, variation=config.variation)
 
 
 def check_settings(config: TrainConfig):
