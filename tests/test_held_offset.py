@@ -264,3 +264,39 @@ def test_a_saved_config_with_a_removed_setting_is_a_clear_error(image_encoder):
     d["held_offset"]["seed_relative"] = 0.6
     with pytest.raises(ValueError, match=r"run/config.json: unknown or removed held_offset settings \['seed_rel"):
         TrainConfig.from_dict(d, "run/config.json")
+
+
+def test_a_long_run_fits_hyperparameters_on_a_bounded_subset_and_conditions_on_every_episode():
+    """Beyond fit_episodes the marginal likelihood sees a seeded subset (the newest half and a draw of the rest),
+    the posterior every episode; up to it the fit is the exact one (same choice)."""
+    rng = np.random.default_rng(0)
+    mask = np.zeros(23)
+    mask[16:18] = 1
+
+    def agent(n, fit_episodes):
+        a = HeldOffsetAgent(4, 23, HeldOffsetConfig(fit_episodes=fit_episodes), mask=mask, seed=3)
+        ctx = rng.uniform(-0.8, 0.8, (n, 2))
+        off = np.clip(ctx + rng.uniform(-0.75, 0.75, (n, 2)), -1, 1)
+        a.contexts, a.offsets = list(ctx), [o.astype(np.float32) for o in off]
+        a.returns = [float(r) for r in np.exp(-8 * (((off - ctx) - [-0.3, 0.2]) ** 2).sum(1))]
+        return a
+
+    long = agent(60, fit_episodes=20)
+    rows = long._fit_rows()
+    assert len(rows) == 20 and len(set(rows)) == 20 and set(range(50, 60)) <= set(rows)
+    assert np.array_equal(rows, long._fit_rows())  # seeded: a resumed run refits the same
+    long._fit()
+    assert long.gp.alpha.shape[0] == 60 and long.gp.L.shape == (60, 60)  # the posterior has every episode
+    short = agent(20, fit_episodes=20)
+    assert short._fit_rows() is None
+    exact = HeldOffsetAgent(4, 23, HeldOffsetConfig(fit_episodes=10_000), mask=mask, seed=3)
+    exact.contexts, exact.offsets, exact.returns = short.contexts, short.offsets, short.returns
+    short._fit()
+    exact._fit()
+    x = np.concatenate([np.zeros((5, 2)), rng.uniform(-1, 1, (5, 2))], 1)
+    assert np.allclose(short.gp.predict(x)[0], exact.gp.predict(x)[0])
+
+
+def test_fit_episodes_must_be_positive():
+    with pytest.raises(ValueError, match="fit_episodes"):
+        HeldOffsetConfig(fit_episodes=0)

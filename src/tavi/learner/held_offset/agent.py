@@ -198,7 +198,20 @@ class HeldOffsetAgent:
             prior = self._elite_map(ctx, 0.25)
             inits = [None, prior, self._elite_map(ctx, 0.1)]
         self.gp = GP(xn, yn, kernel=c.gp_kernel, n_ctx=ctx.shape[1], inits=inits,
-                     min_offset_ls=c.min_offset_length_scale, prior_mean=prior, prior_weight=c.shift_prior)
+                     min_offset_ls=c.min_offset_length_scale, prior_mean=prior, prior_weight=c.shift_prior,
+                     fit_idx=self._fit_rows())
+
+    def _fit_rows(self) -> np.ndarray | None:
+        """The episodes the GP's hyperparameters are fitted on: all of them up to ``fit_episodes``; beyond, the
+        newest half of that many and a random draw (seeded by the run's seed and the episode count, so a resumed
+        run refits the same) of the older ones."""
+        n, m = len(self.returns), self.config.fit_episodes
+        if n <= m:
+            return None
+        recent = np.arange(n - m // 2, n)
+        rng = np.random.default_rng((self.seed, n))
+        older = rng.choice(n - m // 2, m - len(recent), replace=False)
+        return np.sort(np.concatenate([older, recent]))
 
     def _elite_map(self, ctx: np.ndarray, fraction: float = 0.25) -> np.ndarray:
         """(n_dims, n_ctx) least-squares slope of the offsets of the best-returning ``fraction`` of the episodes (at

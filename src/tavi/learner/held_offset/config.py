@@ -30,6 +30,10 @@ class HeldOffsetConfig:
         relative_box: table_change: > 0 confines the offsets to this half-width (actor units) around the object's
             estimated shift; 0: the whole box.
         candidates: candidate offsets searched for the best (a fixed set, drawn once from the seed).
+        fit_episodes: the GP's hyperparameters are fitted on at most this many episodes (the newest half of them and
+            a seeded random draw of the older ones), and its posterior conditioned on every episode: the cost of a
+            refit stops growing with the cube of the episodes (a long run on a real rig). Runs of up to this many
+            episodes fit on all of them.
     """
 
     context: Literal["table_change", "image_change"] = "table_change"
@@ -42,11 +46,12 @@ class HeldOffsetConfig:
     seed_episodes: int = 20
     relative_box: float = 0.75
     candidates: int = 4096
+    fit_episodes: int = 150
 
     def __post_init__(self):
         if self.context not in CONTEXTS:
             raise ValueError(f"held_offset.context must be one of {CONTEXTS}, got {self.context!r}")
-        for f in ("change_moments", "seed_episodes", "candidates"):
+        for f in ("change_moments", "seed_episodes", "candidates", "fit_episodes"):
             if getattr(self, f) < 1:
                 raise ValueError(f"held_offset.{f} must be >= 1, got {getattr(self, f)}")
         if self.change_moments > 6:

@@ -22,17 +22,24 @@ class GP:
     on the offset *relative to a linear function of the context* gets long length scales along that shift and short
     ones across it. ``kernel="relative"``: only the second term, with A fixed at ``inits[0]``. ``inits``: starting
     values of A (None: zeros).
+
+    ``fit_idx`` (optional): the rows the hyperparameters are fitted on (the marginal likelihood's cost grows with the
+    cube of their number); the posterior is then conditioned on *all* rows with those hyperparameters (one Cholesky
+    factorisation). With every row (the default) this is the plain exact GP.
     """
 
     def __init__(self, x: np.ndarray, y: np.ndarray, kernel: str = "shift", n_ctx: int = 0, steps: int = 150,
                  lr: float = 0.05, inits: list[np.ndarray | None] | None = None, min_offset_ls: float = 0.05,
-                 prior_mean: np.ndarray | None = None, prior_weight: float = 0.0):
+                 prior_mean: np.ndarray | None = None, prior_weight: float = 0.0,
+                 fit_idx: np.ndarray | None = None):
         if kernel not in KERNELS:
             raise ValueError(f"GP kernel must be one of {KERNELS}, got {kernel!r}")
         if kernel == "relative" and not (inits and inits[0] is not None):
             raise ValueError("the relative kernel needs its fixed map as inits[0]")
         self.x = torch.as_tensor(x, dtype=torch.float64)
-        y = torch.as_tensor(y, dtype=torch.float64)
+        y_all = torch.as_tensor(y, dtype=torch.float64)
+        subset = fit_idx is not None and len(fit_idx) < len(y_all)
+        xf, y = (self.x[fit_idx], y_all[fit_idx]) if subset else (self.x, y_all)
         self.kernel, self.n_ctx = kernel, n_ctx
         d = self.x.shape[1]
         n_a = d - n_ctx
@@ -51,7 +58,7 @@ class GP:
             params = [log_ls, log_sf, log_sn] + ([w] if kernel == "shift" else [])
             opt = torch.optim.Adam(params, lr=lr)
             for i in range(steps + 1):
-                K = self._k(self.x, self.x, self._proj(log_ls, w), log_sf) + (torch.exp(2 * log_sn) + 1e-6) * eye
+                K = self._k(xf, xf, self._proj(log_ls, w), log_sf) + (torch.exp(2 * log_sn) + 1e-6) * eye
                 L = torch.linalg.cholesky(K)
                 alpha = torch.cholesky_solve(y[:, None], L)
                 nll = 0.5 * (y[:, None] * alpha).sum() + torch.log(torch.diagonal(L)).sum()
@@ -68,8 +75,14 @@ class GP:
                     log_sn.clamp_(np.log(1e-3), np.log(2.0))
             if best is None or float(nll.detach()) < best[0]:  # keep the factorisation of the best start
                 best = (float(nll.detach()), self._proj(log_ls, w).detach(), log_sf.detach(), w.detach(),
-                        L.detach(), alpha.detach())
-        _, self.P, self.log_sf, self.w, self.L, self.alpha = best
+                        L.detach(), alpha.detach(), log_sn.detach())
+        _, self.P, self.log_sf, self.w, self.L, self.alpha, log_sn = best
+        if subset:  # condition on every row with the hyperparameters fitted on the subset
+            with torch.no_grad():
+                K = self._k(self.x, self.x, self.P, self.log_sf) \
+                    + (torch.exp(2 * log_sn) + 1e-6) * torch.eye(len(y_all), dtype=torch.float64)
+                self.L = torch.linalg.cholesky(K)
+                self.alpha = torch.cholesky_solve(y_all[:, None], self.L)
 
     def _proj(self, log_ls, w):
         d = len(log_ls)
