@@ -652,12 +652,12 @@ def _python(code: str) -> subprocess.CompletedProcess:
     return subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True)
 
 
-def test_import_tavi_registers_the_gymnasium_ids_without_mujoco():
+def test_import_tavi_registers_the_gymnasium_ids_without_torch():
     r = _python("import sys, tavi, gymnasium\n"
                 "ids = [i for i in gymnasium.registry if i.startswith('tavi/')]\n"
-                "print(sorted(ids), 'mujoco' in sys.modules, 'torch' in sys.modules)")
+                "print(sorted(ids), 'torch' in sys.modules)")
     assert r.returncode == 0, r.stderr
-    assert r.stdout.strip() == "['tavi/PegInsertion-v0', 'tavi/SpongeFlipping-v0'] False False", r.stdout
+    assert r.stdout.strip() == "['tavi/PegInsertion-v0', 'tavi/SpongeFlipping-v0'] False", r.stdout
 
 
 @pytest.mark.slow
@@ -817,7 +817,7 @@ def test_export_checks_an_integer_rate_before_preprocessing(data, tmp_path, caps
 
 
 def test_import_tavi_registers_every_env_of_tavi_envs():
-    """``import tavi`` keeps its own light id table (no MuJoCo import); it must list every id of tavi.envs."""
+    """``import tavi`` registers the ids of the task registry (one table: tavi.envs.ENV_IDS)."""
     import gymnasium
 
     import tavi

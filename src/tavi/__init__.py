@@ -8,8 +8,9 @@ The package is laid out along the paper's pipeline:
 - :mod:`tavi.data`    the demonstration format and recording;
 - :mod:`tavi.evaluation` policies run at fixed or random placements, success rates, videos.
 
-``import tavi`` is light (no MuJoCo, no torch) and registers the Gymnasium ids of :data:`ENV_IDS`, so that
-``gymnasium.make("tavi/PegInsertion-v0")`` works after it.
+``import tavi`` registers the Gymnasium ids of every registered task (:data:`ENV_IDS`, derived from the task
+registry: a new task needs no edit here), so that ``gymnasium.make("tavi/PegInsertion-v0")`` works after it; it
+imports MuJoCo (through :mod:`tavi._mujoco`, which configures headless rendering first) but not torch.
 """
 
 from importlib.metadata import PackageNotFoundError, version as _version
@@ -19,22 +20,7 @@ try:
 except PackageNotFoundError:  # running from a source tree that is not installed
     __version__ = "0.1.0"
 
-#: Gymnasium ids of the paper's tasks (``gymnasium.make("tavi/PegInsertion-v0")`` after ``import tavi``).
-ENV_IDS = {"sponge_flipping": "tavi/SpongeFlipping-v0", "peg_insertion": "tavi/PegInsertion-v0"}
-
-
-def _register_envs() -> None:
-    """Register the ids by entry-point string: nothing heavy (MuJoCo, torch) is imported until ``make``."""
-    try:
-        import gymnasium as gym
-    except ImportError:  # pragma: no cover - gymnasium is a dependency
-        return
-    for task, env_id in ENV_IDS.items():
-        if env_id not in gym.registry:
-            gym.register(id=env_id, entry_point="tavi.envs.dexterous_env:TaviEnv", kwargs={"task": task})
-
-
-_register_envs()
+from .envs import ENV_IDS  # noqa: E402  (registers the ids)
 
 
 def __getattr__(name: str):
