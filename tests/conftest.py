@@ -51,3 +51,7 @@ def image_encoder(tmp_path_factory):
     path = tmp_path_factory.mktemp("enc") / "image.pt"
     save_encoder(Encoder({"modality": "image", "backbone": "small_cnn", "image_size": 84, "out_dim": 16}), path)
     return str(path)
+
+
+def pytest_configure(config):
+    config.addinivalue_line("markers", "slow: a test that runs the simulation for a while (deselect: -m 'not slow')")
