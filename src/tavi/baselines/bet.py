@@ -58,7 +58,7 @@ class BeTConfig:
     dropout: float = 0.1
     focal_gamma: float = 2.0
     offset_weight: float = 10.0
-    steps: int = 3000
+    steps: int = 2000
     batch_size: int = 64
     lr: float = 3e-4
     weight_decay: float = 0.1

@@ -95,7 +95,7 @@ def _train_image_encoder_on(demos, path: Path, seed: int, quick: bool, task: str
 def run_baseline(method: str, task: str, out: str | os.PathLike, seed: int = 0, quick: bool = False,
                  demos: list | None = None, *, image_encoder: str | os.PathLike | None = None,
                  tactile: str = "sums", settings: dict | None = None, n_demos: int = N_EXTRA_DEMOS,
-                 overwrite: bool = False, progress: bool = True) -> dict:
+                 overwrite: bool = False, torch_threads: int = 1, progress: bool = True) -> dict:
     """Fit an offline baseline on a task's demonstrations and evaluate it at the task's 10 evaluation placements.
 
     Args:
@@ -112,6 +112,8 @@ def run_baseline(method: str, task: str, out: str | os.PathLike, seed: int = 0, 
             tactile encoder on the task's play data) or a tactile encoder file.
         settings: :class:`~tavi.baselines.tdex.TDexConfig` / :class:`~tavi.baselines.bet.BeTConfig` fields.
         n_demos: scripted demos besides the expert demo (when ``demos`` is None).
+        torch_threads: torch CPU threads for the whole run (0: leave torch's setting); one by default, as for
+            ``tavi run`` (small networks on a busy CPU are many times slower with two threads).
 
     Writes into ``out``: ``encoders/`` (the encoders trained, the demo cache), ``policy/`` (the fitted baseline,
     loadable with ``TDexPolicy.load`` / ``BeTPolicy.load``) and ``results.json`` (task, method, seed,
@@ -152,6 +154,10 @@ def run_baseline(method: str, task: str, out: str | os.PathLike, seed: int = 0, 
         tac_enc = _load_encoder_file(tactile, "tactile")
     out.mkdir(parents=True, exist_ok=True)
     root = out / "encoders"
+    if torch_threads:
+        import torch
+
+        torch.set_num_threads(torch_threads)
     n_extra = QUICK["demos"] if quick else n_demos
 
     # ---- 1. the demonstrations
