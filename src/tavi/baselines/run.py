@@ -233,6 +233,7 @@ def run_baseline(method: str, task: str, out: str | os.PathLike, seed: int = 0, 
     if history is not None:
         results["train_loss_last"] = history["loss"][-1]
         results["train_offset_mse_last"] = history["offset_mse"][-1]
+        results["train_history"] = {k: history[k] for k in ("step", "loss", "focal", "offset_mse")}
     with atomic_file(out / "results.json") as tmp:
         tmp.write_text(json.dumps(results, indent=2) + "\n")
     log.info("%s on %s, seed %d: %d/%d successes in %.0f s", method, task, seed, res.successes, res.episodes,
