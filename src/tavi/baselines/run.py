@@ -255,6 +255,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--tactile", default="sums", help="sums | byol | a tactile encoder file")
     p.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
                    help="a TDexConfig / BeTConfig field (JSON value), e.g. --set k=10 --set steps=5000")
+    p.add_argument("--demos", type=int, default=N_EXTRA_DEMOS, help="scripted demos besides the expert demo")
     p.add_argument("--overwrite", action="store_true")
     p.add_argument("--no-progress", action="store_true")
     args = p.parse_args(argv)
@@ -271,6 +272,7 @@ def main(argv: list[str] | None = None) -> int:
                 settings[name] = value
         res = run_baseline(args.method, args.task, args.out, seed=args.seed, quick=args.quick,
                            image_encoder=args.image_encoder, tactile=args.tactile, settings=settings,
+                           n_demos=args.demos,
                            overwrite=args.overwrite, progress=not args.no_progress)
     except InputError as e:
         print(f"error: {e}", file=sys.stderr)
