@@ -74,6 +74,7 @@ def _demo(T: int, colour: float, action0: float, size: int = 16, seed: int = 0) 
     rng = np.random.default_rng(seed)
     actions = np.zeros((T, 23), np.float32)
     actions[:, 0] = action0 + np.arange(T)
+    actions[:, 16:] = [0.06, 0.0, 0.3, 1, 0, 0, 0]  # a valid palm target (the env refuses a zero quaternion)
     img = np.full((T, size, size, 3), colour, np.uint8)
     img[:, 0, 0, 0] = np.arange(T) * 3  # frames within a demo differ a little
     return DemoArrays(img, rng.normal(0, 0.01, (T, 16)).astype(np.float32),
@@ -268,3 +269,19 @@ def test_run_baseline_quick_end_to_end(tmp_path, method):
     assert res["success_rate"] == res["successes"] / 10
     assert {"task", "method", "seed", "wall_s"} <= set(res) and res["method"] == method
     assert load_policy(tmp_path / "run" / "policy").name == method
+
+
+@pytest.mark.slow
+def test_run_baseline_with_given_demos_trains_the_encoder_on_them(tmp_path):
+    from tavi.baselines.run import run_baseline
+
+    rng = np.random.default_rng(3)
+    demos = [_demo(12, 40 + 60 * i, float(i), size=84, seed=i) for i in range(3)]
+    for d in demos:
+        d.images[:] = rng.integers(0, 255, d.images.shape, dtype=np.uint8)
+    res = run_baseline("tdex", "sponge_flipping", tmp_path / "run", quick=True, demos=demos, progress=False)
+    assert res["demos"] == 3 and res["demo_frames"] == 36 and res["episodes"] == 10
+    assert not (tmp_path / "run" / "encoders" / "sponge_flipping" / "cache").exists()  # no task demos were made
+    from tavi.encoders.encoder import load_encoder
+
+    assert load_encoder(tmp_path / "run" / "encoders" / "image_tavi.pt").config["train_frames"] > 0
