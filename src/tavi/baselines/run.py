@@ -140,7 +140,7 @@ def run_baseline(method: str, task: str, out: str | os.PathLike, seed: int = 0, 
         cfg = _config(BeTConfig, settings, method, seed=seed, **({"steps": QUICK["bet_steps"]} if quick else {}))
     out = check_output_dir(out, existing_ok=True)
     if (out / "results.json").exists() and not overwrite:
-        raise InputError(f"{out / 'results.json'}: the run is finished (use overwrite to run it again)")
+        raise InputError(f"{out / 'results.json'}: the run is finished (overwrite=True, --overwrite, runs it again)")
     if tactile not in TACTILE_CHOICES and not Path(tactile).is_file():
         raise InputError(f"tactile must be one of {TACTILE_CHOICES} or a tactile encoder file; {tactile} is neither")
     given_demos = demos is not None
