@@ -33,9 +33,6 @@ except ImportError:
 import pytest  # noqa: E402
 
 
-def pytest_configure(config):
-    config.addinivalue_line("markers", "slow: integration tests that train or run the pipeline (deselect: -m 'not slow')")
-
 
 @pytest.fixture(autouse=True)
 def _run_in_tmp_path(tmp_path, monkeypatch):
@@ -55,8 +52,3 @@ def image_encoder(tmp_path_factory):
     path = tmp_path_factory.mktemp("enc") / "image.pt"
     save_encoder(Encoder({"modality": "image", "backbone": "small_cnn", "image_size": 84, "out_dim": 16}), path)
     return str(path)
-
-
-def pytest_configure(config):
-    # Registered here until the lead registers it project-wide (pyproject); harmless if registered twice.
-    config.addinivalue_line("markers", "slow: long integration tests (deselect with -m 'not slow')")
