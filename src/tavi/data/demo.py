@@ -230,7 +230,7 @@ def _default_units(name: str) -> str:
 class DemoWriter:
     """Write a demonstration file stream by stream (used by :func:`save_demo` and the importers).
 
-    Use as a context manager on a temporary path (see :func:`tavi.data.atomic.atomic_file`); large image streams
+    Use as a context manager on a temporary path (see :func:`tavi.io.atomic_file`); large image streams
     can be appended frame by frame with :meth:`write_frames` so they never need to fit in memory.
     """
 

@@ -12,8 +12,9 @@ Given features of an episode's frames ``x`` (T, d) and of the expert demonstrati
 With K = 1 the only plan with those marginals is ``P_i1 = 1/N`` whatever the regularisation, so the reward is
 exactly ``-scale * (1 - cos(x_i, y_last)) / N``: a goal-image cosine reward. The solver is skipped there.
 
-The reward scale is set after the first episode so that its rewards sum to ``-target_sum`` (FISH and the
-reference implementation use 10), then frozen.
+:class:`OTRewarder` (stand-alone use) sets the reward scale after the first episode so that its rewards sum to
+``-target_sum`` (FISH and the reference implementation use 10), then freezes it; the trainer instead sets it from
+the first few episodes (:class:`tavi.learner.agent.RewardScale`).
 """
 
 from __future__ import annotations
