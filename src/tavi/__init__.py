@@ -30,3 +30,6 @@ def __getattr__(name: str):
 
         return load_policy
     raise AttributeError(f"module 'tavi' has no attribute {name!r}")
+
+
+__all__ = ["ENV_IDS", "__version__", "load_policy"]

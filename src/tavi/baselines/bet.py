@@ -30,7 +30,7 @@ from torch.nn import functional as F
 
 from .._device import pick_device
 from ..io import InputError, atomic_dir
-from .features import ObservationFeatures, check_demos, check_modalities
+from .features import ObservationFeatures, check_demos, check_modalities, read_policy_meta
 
 log = logging.getLogger(__name__)
 
@@ -242,15 +242,7 @@ class BeTPolicy:
     def load(cls, path: str | Path, device=None) -> "BeTPolicy":
         """Load a directory written by :meth:`save` (a clear :class:`~tavi.io.InputError` if it is not one)."""
         path = Path(path)
-        meta_path = path / "bet.json"
-        if not meta_path.is_file():
-            raise InputError(f"{path}: not a BeT policy directory (no bet.json)")
-        try:
-            meta = json.loads(meta_path.read_text())
-        except (OSError, json.JSONDecodeError) as e:
-            raise InputError(f"{meta_path}: not readable JSON ({e})") from None
-        if not isinstance(meta, dict) or meta.get("format") != FORMAT or meta.get("version") != VERSION:
-            raise InputError(f"{meta_path}: not a version-{VERSION} BeT policy file (format/version fields)")
+        meta = read_policy_meta(path, "bet.json", FORMAT, VERSION, "BeT")
         dev = pick_device(device)
         try:
             cfg = BeTConfig(**{**meta["config"], "modalities": tuple(meta["config"]["modalities"])})

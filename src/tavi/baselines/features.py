@@ -123,3 +123,24 @@ def check_demos(demos, need_tactile: bool) -> None:
     for i, d in enumerate(demos):
         if need_tactile and d.tactile is None:
             raise InputError(f"demonstration {i} has no tactile stream, which the baseline's tactile block needs")
+
+
+def read_policy_meta(path, meta_name: str, fmt: str, version: int, what: str) -> dict:
+    """The metadata JSON of a saved baseline policy directory, checked (a one-line InputError otherwise)."""
+    import json
+    from pathlib import Path
+
+    from ..io import InputError
+
+    path = Path(path)
+    meta_path = path / meta_name
+    if not meta_path.is_file():
+        raise InputError(f"{path}: not a {what} policy directory (no {meta_name})")
+    try:
+        meta = json.loads(meta_path.read_text())
+    except (OSError, json.JSONDecodeError) as e:
+        raise InputError(f"{meta_path}: not readable JSON ({e})") from None
+    if not isinstance(meta, dict) or meta.get("format") != fmt or meta.get("version") != version:
+        raise InputError(f"{meta_path}: not a version-{version} {what} policy file (format/version fields)")
+    return meta
+

@@ -24,7 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from ..io import InputError, atomic_dir
-from .features import ObservationFeatures, check_demos, check_modalities
+from .features import ObservationFeatures, check_demos, check_modalities, read_policy_meta
 
 log = logging.getLogger(__name__)
 
@@ -154,15 +154,7 @@ class TDexPolicy:
     def load(cls, path: str | Path, device=None) -> "TDexPolicy":
         """Load a directory written by :meth:`save` (a clear :class:`~tavi.io.InputError` if it is not one)."""
         path = Path(path)
-        meta_path = path / "tdex.json"
-        if not meta_path.is_file():
-            raise InputError(f"{path}: not a T-Dex policy directory (no tdex.json)")
-        try:
-            meta = json.loads(meta_path.read_text())
-        except (OSError, json.JSONDecodeError) as e:
-            raise InputError(f"{meta_path}: not readable JSON ({e})") from None
-        if not isinstance(meta, dict) or meta.get("format") != FORMAT or meta.get("version") != VERSION:
-            raise InputError(f"{meta_path}: not a version-{VERSION} T-Dex policy file (format/version fields)")
+        meta = read_policy_meta(path, "tdex.json", FORMAT, VERSION, "T-Dex")
         try:
             cfg = TDexConfig(**{**meta["config"], "modalities": tuple(meta["config"]["modalities"])})
             with np.load(path / "database.npz", allow_pickle=False) as z:

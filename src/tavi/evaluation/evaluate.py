@@ -9,7 +9,7 @@ import numpy as np
 
 from ..envs import TaviEnv
 from ..envs.rollout import Episode, Policy, run_episode
-from ..tasks import Condition, Placement
+from ..tasks import Condition
 
 log = logging.getLogger(__name__)
 
