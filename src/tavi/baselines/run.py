@@ -15,7 +15,6 @@ import time
 from dataclasses import asdict, fields
 from pathlib import Path
 
-
 from ..io import InputError, atomic_file, check_output_dir
 
 log = logging.getLogger(__name__)
