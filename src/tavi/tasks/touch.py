@@ -1,4 +1,4 @@
-"""Policies that check whether a task needs touch (benchmarks/touch_needed.py, docs/touch.md).
+"""Policies that check whether a task needs touch (src/tavi/bench/touch_needed.py, docs/touch.md).
 
 * :class:`PrivilegedExpertPolicy` — the scripted expert given the episode's hidden physics (``env.condition``).
 * :class:`ConstantResidualPolicy` — open-loop replay plus one constant offset on the residual dims (no feedback).

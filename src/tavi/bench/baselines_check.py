@@ -1,7 +1,7 @@
 """Diagnostics of a fitted offline baseline (a ``run_baseline`` run directory); not a speed benchmark.
 
-    python benchmarks/baselines_check.py RUN_DIR [--json]
-    python benchmarks/baselines_check.py BET_RUN_DIR --bet-trace
+    python -m tavi.bench.baselines_check RUN_DIR [--json]
+    python -m tavi.bench.baselines_check BET_RUN_DIR --bet-trace
 
 For the run's task and seed it evaluates the saved policy (``RUN_DIR/policy``)
 

@@ -13,7 +13,7 @@ For each placement it rolls out, without learning:
 and prints each rollout's success and its OT cost (paper default: mean cosine distance of the last 10 frames to
 the demonstration's last frame; the reward is minus a scale times this). Usage::
 
-    python benchmarks/reward_alignment.py --task peg_insertion --encoder runs/encoders/peg_insertion/image_tavi.pt
+    python -m tavi.bench.reward_alignment --task peg_insertion --encoder runs/encoders/peg_insertion/image_tavi.pt
 """
 
 from __future__ import annotations

@@ -15,7 +15,7 @@ task's full placement ranges), on the regime's 10 fixed evaluation conditions:
 
 Usage (results go to docs/touch.md):
 
-    MUJOCO_GL=egl PYTHONPATH=src nice -n 10 python benchmarks/touch_needed.py --task peg_insertion --out touch.json
+    MUJOCO_GL=egl PYTHONPATH=src nice -n 10 python -m tavi.bench.touch_needed --task peg_insertion --out touch.json
 """
 
 from __future__ import annotations

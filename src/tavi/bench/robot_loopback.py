@@ -11,7 +11,7 @@ Two measurements, each against a server in a separate process on 127.0.0.1:
 
 Prints one JSON object. Usage::
 
-    python benchmarks/robot_loopback.py --task peg_insertion --episodes 5 --calls 2000
+    python -m tavi.bench.robot_loopback --task peg_insertion --episodes 5 --calls 2000
 """
 
 from __future__ import annotations

@@ -1,7 +1,7 @@
 """Reference point for `tavi bench learner`: Stable-Baselines3's TD3 with default settings on Pendulum-v1.
 
 Not a dependency of the project: `pip install stable-baselines3` into the venv first. Prints one JSON object.
-Usage: python benchmarks/sb3_td3_pendulum.py [--steps 20000] [--seed 0]
+Usage: python -m tavi.bench.sb3_td3_pendulum [--steps 20000] [--seed 0]
 """
 
 import argparse

@@ -12,8 +12,8 @@ records success and, with ``--encoder``, the OT cost of the last 10 frames again
 its own placement jitter) and prints the grid of success rates: what one correction relative to the object's
 offset, the same everywhere, achieves. Usage::
 
-    python benchmarks/success_map.py --task sponge_flipping --encoder runs/encoders/sponge_flipping/image_tavi.pt
-    python benchmarks/success_map.py --task sponge_flipping --placements random --episodes 24 --half 0.75 --n 13
+    python -m tavi.bench.success_map --task sponge_flipping --encoder runs/encoders/sponge_flipping/image_tavi.pt
+    python -m tavi.bench.success_map --task sponge_flipping --placements random --episodes 24 --half 0.75 --n 13
 """
 
 from __future__ import annotations

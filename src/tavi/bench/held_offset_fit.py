@@ -1,6 +1,6 @@
 """Cost of the episode-level learner's per-episode work as a run grows: one GP refit and one choice of offset.
 
-    python benchmarks/held_offset_fit.py [--episodes 105 200 500 1000] [--repeats 3] [--exact-up-to 500] [--json]
+    python -m tavi.bench.held_offset_fit [--episodes 105 200 500 1000] [--repeats 3] [--exact-up-to 500] [--json]
 
 A synthetic bandit of the ``table_change`` shape (2-D context in offset units, 2 offset dims, a bump relative to
 the context) with N recorded episodes; times ``HeldOffsetAgent._fit`` (what runs after every training episode from
