@@ -206,3 +206,10 @@ def test_training_never_exceeds_the_step_budget(image_encoder, tmp_path):
     with pytest.raises(ValueError, match="less than one peg_insertion episode"):
         train_tavi(_cfg(image_encoder, steps=T - 1), tmp_path / "short", progress=False)
     assert not (tmp_path / "short").exists()
+
+
+def test_avi_with_the_held_offset_learner_is_refused():
+    """The held-offset learner acts from the first image only: avi would equal tavi, so it is an error."""
+    with pytest.raises(ValueError, match="held_offset learner uses no policy input"):
+        TrainConfig(task="peg_insertion", method="avi", learner="held_offset")
+    TrainConfig(task="peg_insertion", method="avi", learner="two_level")

@@ -24,7 +24,8 @@ def cmd_experiment(args) -> int:
     tasks = tuple(t for t in args.tasks.split(",") if t) if args.tasks else None
     res = run_experiment(args.name, args.out or f"runs/experiments/{args.name}", tasks=tasks, seeds=args.seeds,
                          quick=args.quick, address=args.address, workers=args.workers,
-                         backend="local" if args.local else "ray", pretrained_weights=args.pretrained_weights)
+                         backend="local" if args.local else "ray", pretrained_weights=args.pretrained_weights,
+                         **({"learner": args.learner} if args.learner else {}))
     print(json.dumps(res.to_dict(), indent=None if args.json else 2))
     return 1 if res.failed else 0
 
@@ -43,5 +44,8 @@ def add_experiment_commands(sub) -> None:
     p.add_argument("--local", action="store_true", help="run in this process, one run after another (no Ray)")
     p.add_argument("--quick", action="store_true", help="every run at its --quick size")
     p.add_argument("--pretrained-weights", help="encoders: ImageNet ResNet-18 state_dict for the 'pretrained' row")
+    p.add_argument("--learner", choices=("drqv2", "two_level"),
+                   help="table1: the online methods' learner (default: two_level; the held-offset learner alone "
+                        "ignores the policy inputs, so AVI would equal TAVI)")
     p.add_argument("--json", action="store_true", help="print the summary on one line")
     p.set_defaults(func=cmd_experiment)

@@ -81,8 +81,15 @@ class RunSpec:
         return dict(self.options).get(name, default)
 
 
-def _table1(tasks, seeds, **_) -> list[RunSpec]:
-    return [RunSpec("table1", t, m, m, s) for t in tasks for m in TABLE1_METHODS for s in seeds]
+#: The online learner of Table I's online methods: one whose policy sees the policy inputs (the held-offset
+#: learner acts from the first image only, so AVI would equal TAVI with it).
+TABLE1_LEARNER = "two_level"
+
+
+def _table1(tasks, seeds, learner: str = TABLE1_LEARNER, **_) -> list[RunSpec]:
+    def opts(m):
+        return () if m in ("tdex", "bet") else (("learner", learner),)
+    return [RunSpec("table1", t, m, m, s, opts(m)) for t in tasks for m in TABLE1_METHODS for s in seeds]
 
 
 def _encoders(tasks, seeds, pretrained_weights: str | None = None, **_) -> list[RunSpec]:

@@ -102,6 +102,10 @@ class TrainConfig:
             raise ValueError(f"policy inputs must be a non-empty subset of {allowed}, got {inputs}")
         if self.method == "avi" and "tactile" in inputs:
             raise ValueError("method avi has no tactile policy input; drop tactile from policy_inputs")
+        if self.method == "avi" and self.learner == "held_offset":
+            raise ValueError("method avi removes the tactile policy input, but the held_offset learner uses no policy "
+                             "input (its offset depends on the first image only): it would act as method tavi; use "
+                             "--learner drqv2 or two_level")
         if self.method == "tactile_only" and {"image", "start"} & set(inputs):
             raise ValueError("method tactile_only has no image policy input; drop image/start from policy_inputs")
         if self.reward not in REWARD_FEATURES:
