@@ -25,7 +25,7 @@ def cmd_experiment(args) -> int:
     res = run_experiment(args.name, args.out or f"runs/experiments/{args.name}", tasks=tasks, seeds=args.seeds,
                          quick=args.quick, address=args.address, workers=args.workers,
                          backend="local" if args.local else "ray", pretrained_weights=args.pretrained_weights,
-                         **({"learner": args.learner} if args.learner else {}))
+                         progress=not args.no_progress, **({"learner": args.learner} if args.learner else {}))
     print(json.dumps(res.to_dict(), indent=None if args.json else 2))
     return 1 if res.failed else 0
 
@@ -47,5 +47,6 @@ def add_experiment_commands(sub) -> None:
     p.add_argument("--learner", choices=("drqv2", "two_level"),
                    help="table1: the online methods' learner (default: two_level; the held-offset learner alone "
                         "ignores the policy inputs, so AVI would equal TAVI)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--json", action="store_true", help="print the summary on one line")
     p.set_defaults(func=cmd_experiment)

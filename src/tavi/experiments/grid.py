@@ -100,7 +100,7 @@ def _start_ray(address: str | None, workers: int | None):
 def run_experiment(name: str, out: str | os.PathLike, tasks: tuple[str, ...] | None = None, seeds: int = 3,
                    quick: bool = False, address: str | None = None, workers: int | None = None,
                    backend: str = "ray", runner: Runner = run_spec, cpus_per_run: float = 1.0,
-                   **options) -> ExperimentResult:
+                   progress: bool = True, **options) -> ExperimentResult:
     """Run (or resume) the grid of experiment ``name`` into ``out``.
 
     Args:
@@ -111,7 +111,8 @@ def run_experiment(name: str, out: str | os.PathLike, tasks: tuple[str, ...] | N
             on the others; then ``--address HEAD:6379``); default: a local Ray instance with ``workers`` CPUs.
         backend: ``"ray"``, or ``"local"`` (in this process, one run after another; no Ray needed).
         runner: what runs one spec (default :func:`run_spec`).
-        options: experiment options (``pretrained_weights`` for the encoders experiment).
+        progress: a bar of the finished runs on stderr (a terminal only).
+        options: experiment options (``pretrained_weights`` for the encoders experiment, ``learner`` for table1).
     """
     if backend not in ("ray", "local"):
         raise ValueError(f"backend must be 'ray' or 'local', got {backend!r}")
@@ -131,8 +132,12 @@ def run_experiment(name: str, out: str | os.PathLike, tasks: tuple[str, ...] | N
     log.info("experiment %s: %d runs, %d finished before, %d to run", name, len(specs), len(result.skipped),
              len(pending))
     write_experiment_outputs(out, name, specs, notes)
+    from .._progress import progress_bar
+
+    bar = progress_bar(total=len(pending), enabled=progress, desc=f"experiment {name}", unit="run")
 
     def finished(spec: RunSpec, outcome: dict) -> None:
+        bar.update(1)
         if outcome["status"] == "done":
             result.ran.append(spec.run_id)
             log.info("experiment %s: %s done", name, spec.run_id)
@@ -158,6 +163,7 @@ def run_experiment(name: str, out: str | os.PathLike, tasks: tuple[str, ...] | N
                 except Exception as e:  # the worker died (killed, out of memory)
                     outcome = {"status": "failed", "error": f"{type(e).__name__}: {e}"}
                 finished(spec, outcome)
+    bar.close()
     result.wall_s = time.perf_counter() - t0
     with atomic_file(out / "experiment.json") as tmp:
         tmp.write_text(json.dumps({"experiment": name, **result.to_dict()}, indent=2) + "\n")
