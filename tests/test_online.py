@@ -213,3 +213,13 @@ def test_avi_with_the_held_offset_learner_is_refused():
     with pytest.raises(ValueError, match="held_offset learner uses no policy input"):
         TrainConfig(task="peg_insertion", method="avi", learner="held_offset")
     TrainConfig(task="peg_insertion", method="avi", learner="two_level")
+
+
+@pytest.mark.slow
+def test_training_episodes_meet_the_hidden_physics_of_the_regime(image_encoder, tmp_path):
+    """Training draws whole conditions (placement and hidden physics), as evaluation does: a learner that must adapt
+    its grip sees the masses it is evaluated on."""
+    tr = train_tavi(_cfg(image_encoder), tmp_path / "run", progress=False, max_episodes=3)
+    masses = [h["physics"]["mass"] for h in tr.history]
+    assert len(set(masses)) == 3 and all(0.03 <= m <= 0.4 for m in masses)
+    assert all(isinstance(h["broken"], bool) for h in tr.history)

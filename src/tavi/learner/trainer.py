@@ -2,7 +2,8 @@
 
 One episode:
 
-1. reset at a placement drawn from the task's training distribution;
+1. reset at a condition (placement and hidden physics) drawn from the task's training distribution in the
+   run's variation regime;
 2. at step t the base policy replays the demonstration's action ``a_t`` (its last action past the end); the
    agent adds a masked, scaled offset (:mod:`tavi.learner.residual`);
 3. at the end the episode's frames are encoded (the policy's image features are reused), the OT reward is computed
@@ -144,7 +145,7 @@ class TaviTrainer:
                                   object_height=self.task.config.object_height,
                                   arm_offset_scale=self.task.config.arm_offset_scale, reward_scale=self.reward_scale)
         self.agent = make_agent(c, self.setup)
-        self.place_rng = np.random.default_rng(c.seed + 2)  # training placements
+        self.place_rng = np.random.default_rng(c.seed + 2)  # training conditions (placement, hidden physics)
         self.episode, self.global_step, self.history = 0, 0, []
         self._start_feats = None
         self.examples: dict[str, dict] = {}
@@ -180,15 +181,21 @@ class TaviTrainer:
         return vec, img
 
     # -------------------------------------------------------------------------------------------- episodes
-    def run_episode(self, train: bool = True, video: bool = False, placement=None, seed: int | None = None) -> dict:
-        """One episode (training, or evaluation with the agent's mean action when ``train`` is False). Returns its
-        summary, with ``frames`` (video) and the executed ``actions`` (T, 23)."""
+    def run_episode(self, train: bool = True, video: bool = False, placement=None, seed: int | None = None,
+                    condition=None) -> dict:
+        """One episode (training, or evaluation with the agent's mean action when ``train`` is False), at
+        ``condition`` (placement and hidden physics), or at ``placement`` with the task's nominal physics, or, with
+        neither, at a condition drawn from the training distribution. Returns its summary, with ``frames`` (video)
+        and the executed ``actions`` (T, 23)."""
         c, env = self.config, self.env
-        if placement is None:
-            placement = self.task.sample_placement(self.place_rng)
+        if condition is None and placement is None:
+            condition = self.task.sample_condition(self.place_rng)
         if seed is None:
             seed = c.seed * 1_000_003 + self.episode
-        obs, info = env.reset(seed=seed, options={"placement": placement})
+        options = {"condition": condition} if condition is not None else {"placement": placement}
+        obs, info = env.reset(seed=seed, options=options)
+        placement = env.condition.placement if condition is not None else placement
+        physics = env.condition.physics
         vec, img = self.policy_vector(obs, 0)
         self.agent.episode_start(EpisodeStart(obs, vec), train)
         imgs, obs_list, frames, actions = [img], [obs], [], []
@@ -227,7 +234,10 @@ class TaviTrainer:
         self.examples["success" if success else "failure"] = {
             "cost": rinfo["cost"].tolist(), "plan": rinfo["plan"].tolist(), "episode": self.episode, "reward": reward}
         return {"episode": self.episode, "step": self.global_step, "reward": reward,
-                "success": success, "placement": [placement.x, placement.y, placement.yaw], "frames": frames,
+                "success": success, "broken": bool(info.get("broken", False)),
+                "placement": [placement.x, placement.y, placement.yaw],
+                "physics": None if physics is None else {"mass": float(physics.mass), "friction": float(physics.friction)},
+                "frames": frames,
                 "actions": np.stack(actions), **{k: float(v) for k, v in metrics.items()}}
 
     # -------------------------------------------------------------------------------------------- state
