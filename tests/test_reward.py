@@ -89,3 +89,14 @@ def test_bad_config():
         RewardConfig(episode_frames=0)
     with pytest.raises(ValueError, match="reg"):
         RewardConfig(reg=0)
+
+
+def test_auroc_of_returns_ranks_success_against_each_failure_mode():
+    from tavi.bench.reward_auroc import auroc, reward_ranking
+
+    assert auroc([2, 3], [0, 1]) == 1.0 and auroc([0], [1]) == 0.0 and auroc([1], [1]) == 0.5
+    assert auroc([], [1]) is None
+    hist = [{"reward": -1, "success": True, "broken": False}, {"reward": -2, "success": False, "broken": True},
+            {"reward": -0.5, "success": False, "broken": False}]
+    r = reward_ranking(hist)
+    assert r["auroc_broken"] == 1.0 and r["auroc_other"] == 0.0 and r["auroc_all"] == 0.5 and r["broken"] == 1
