@@ -119,17 +119,16 @@ def run_main(config: RunConfig) -> dict:
     trainer = train_tavi(cfg, out / "train", progress=config.progress)
     t_train = time.perf_counter() - t0 - t_enc
 
-    # 4. evaluation at the 10 evaluation placements: the trained policy against its open-loop base policy
+    # 4. evaluation at the 10 evaluation conditions: the trained policy against its open-loop base policy
     policy = load_policy(out / "train")
     eval_env = TaviEnv(trainer.task, image_size=cfg.image_size, render_mode="rgb_array")
-    n_eval = len(trainer.task.config.eval_placements)
-    tavi_res, eps = evaluate(eval_env, policy, placements="eval", seed=seed, video_episodes=n_eval)
+    tavi_res, eps = evaluate(eval_env, policy, placements="eval", seed=seed, video_episodes=2, final_frames=True)
     videos = [str(write_video(ep.frames, out / "eval" / f"tavi_{i:02d}.mp4")) for i, ep in enumerate(eps[:2])]
-    base_res, base_eps = evaluate(eval_env, OpenLoopPolicy(demo.actions), placements="eval", seed=seed,
-                                  video_episodes=n_eval)
-    final_frames = {"TAVI": [ep.frames[-1] for ep in eps if ep.frames],
-                    "open-loop base policy": [ep.frames[-1] for ep in base_eps if ep.frames]}
-    for e in (env, eval_env):
+    fast = TaviEnv(trainer.task, render_image=False, render_mode="rgb_array")  # the base needs no image input
+    base_res, base_eps = evaluate(fast, OpenLoopPolicy(demo.actions), placements="eval", seed=seed,
+                                  final_frames=True)
+    final_frames = {"TAVI": [ep.frames[-1] for ep in eps], "open-loop base policy": [ep.frames[-1] for ep in base_eps]}
+    for e in (env, eval_env, fast):
         e.close()
 
     wall = time.perf_counter() - t0

@@ -89,11 +89,13 @@ def run_episode(
     record: bool = False,
     video: bool = False,
     condition: Condition | None = None,
+    final_frame: bool = False,
 ) -> Episode:
     """Roll ``policy`` out for one full episode; success is the task's test at the last step.
 
     ``condition`` (placement and hidden physics) takes precedence over ``placement`` (which runs at the task's
-    nominal physics); with neither, the environment samples a condition from ``seed``."""
+    nominal physics); with neither, the environment samples a condition from ``seed``. ``video`` keeps a rendered
+    frame of every step in ``frames``; ``final_frame`` (without ``video``) only the last one."""
     options = {"condition": condition} if condition is not None else {"placement": placement}
     obs, info = env.reset(seed=seed, options=options)
     policy.reset(info["placement"])
@@ -112,5 +114,7 @@ def run_episode(
             ep.actions.append(env.target)
         if video:
             ep.frames.append(env.render())
+    if final_frame and not video:
+        ep.frames.append(env.render())
     ep.success, ep.steps, ep.broken = bool(info["success"]), step, bool(info.get("broken", False))
     return ep

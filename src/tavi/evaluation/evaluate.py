@@ -36,6 +36,7 @@ def evaluate(
     episodes: int = 10,
     video_episodes: int = 0,
     progress: bool = False,
+    final_frames: bool = False,
 ) -> tuple[EvalResult, list[Episode]]:
     """Evaluate a policy on conditions (placement + hidden physics) of the env's task and variation regime.
 
@@ -44,6 +45,7 @@ def evaluate(
             ``"random"`` for ``episodes`` conditions drawn from the regime's distribution with ``seed``.
         video_episodes: how many of the first episodes keep rendered frames.
         progress: show a bar of the episodes on stderr.
+        final_frames: every episode keeps at least its rendered final frame (``frames[-1]``).
 
     Each row of ``per_episode`` holds the placement, the hidden physics (mass kg, friction, break force N or None
     when unbreakable), success and whether the object broke.
@@ -66,7 +68,7 @@ def evaluate(
     rows, kept = [], []
     for i, (c, s) in enumerate(progress_bar(list(zip(conds, seeds)), progress, desc=f"eval {cfg.name}",
                                             unit="episode")):
-        ep = run_episode(env, policy, seed=s, video=i < video_episodes, condition=c)
+        ep = run_episode(env, policy, seed=s, video=i < video_episodes, condition=c, final_frame=final_frames)
         p, f = c.placement, c.physics
         log.info("%s %s episode %d at %s: %s", cfg.name, policy.name, i, c, "success" if ep.success else "failure")
         rows.append({
