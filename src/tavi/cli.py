@@ -124,14 +124,22 @@ def cmd_train(args) -> int:
     argv = list(args.rest)
     cmd = tyro_parse(TrainCommand, argv, "tavi train")
     if cmd.resume:
-        given = {k for k, v in cmd.train.to_dict().items() if v != TrainConfig().to_dict()[k]} - {"steps"}
+        from .learner.config import RUN_ONLY
+
+        given = {k for k, v in cmd.train.to_dict().items() if v != TrainConfig().to_dict()[k]} - set(RUN_ONLY)
         if given:
             raise InputError(f"--resume continues the run with its own settings; got {', '.join(sorted(given))} "
-                             "(only --steps may extend it)")
+                             f"(only {', '.join('--' + k.replace('_', '-') for k in RUN_ONLY)} may be given)")
         if cmd.overwrite:
             raise InputError("--resume and --overwrite exclude each other")
-        steps = cmd.train.steps if any(a == "--steps" or a.startswith("--steps=") for a in argv) else None
-        trainer = train_tavi(None, cmd.out, resume=True, progress=cmd.progress, steps=steps)
+
+        def named(key: str) -> bool:  # given on the command line (a default value given explicitly counts)
+            flags = {f"--{key.replace('_', '-')}", f"--no-{key.replace('_', '-')}"}
+            return any(a in flags or a.split("=", 1)[0] in flags for a in argv)
+
+        steps = cmd.train.steps if named("steps") else None
+        options = {k: getattr(cmd.train, k) for k in RUN_ONLY[1:] if named(k)}
+        trainer = train_tavi(None, cmd.out, resume=True, progress=cmd.progress, steps=steps, run_options=options)
     else:
         check_sections(cmd.train)
         trainer = train_tavi(cmd.train, cmd.out, overwrite=cmd.overwrite, progress=cmd.progress)

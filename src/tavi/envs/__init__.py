@@ -7,6 +7,7 @@ import gymnasium as gym
 
 from ..tasks import TASK_NAMES, env_id
 from .dexterous_env import TaviEnv
+from .robot import RobotEnv, make_env
 
 #: Task name → Gymnasium id, for every registered task.
 ENV_IDS: dict[str, str] = {name: env_id(name) for name in TASK_NAMES}
@@ -20,4 +21,4 @@ def register_envs() -> None:
 
 register_envs()
 
-__all__ = ["ENV_IDS", "TaviEnv", "register_envs"]
+__all__ = ["ENV_IDS", "RobotEnv", "TaviEnv", "make_env", "register_envs"]

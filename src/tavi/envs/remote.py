@@ -20,13 +20,15 @@ import msgpack
 import numpy as np
 import zmq
 
-from ..tasks import Placement
+from ..tasks import Physics, Placement
 from .robot import Observation, RobotError, RobotInfo, RobotTimeout
 
 logger = logging.getLogger(__name__)
 
 PROTOCOL_VERSION = 1
-OPS = ("info", "observe", "command", "home", "reset_scene", "success", "video_frame")
+OPS = ("info", "observe", "command", "home", "reset_scene", "success", "broken", "video_frame")
+#: The fields of the optional ``physics`` argument of ``reset_scene`` (a simulation's hidden physics).
+PHYSICS_FIELDS = ("mass", "friction", "grip", "break_force")
 
 
 # ------------------------------------------------------------------------------------------------------ encoding
@@ -105,11 +107,20 @@ class RobotServer:
             elif op == "home":
                 result = r.home()
             elif op == "reset_scene":
-                p = args.get("placement")
-                actual, requested = r.reset_scene(args.get("seed"), None if p is None else Placement.from_array(p))
+                p, f = args.get("placement"), args.get("physics")
+                placement = None if p is None else Placement.from_array(p)
+                if f is None:
+                    actual, requested = r.reset_scene(args.get("seed"), placement)
+                else:
+                    if not isinstance(f, dict) or set(f) - set(PHYSICS_FIELDS):
+                        raise ValueError(f"physics must be a map of {', '.join(PHYSICS_FIELDS)}, got {f!r}")
+                    actual, requested = r.reset_scene(args.get("seed"), placement, physics=Physics(**f))
                 result = {"placement": actual.as_array().tolist(), "requested_placement": requested.as_array().tolist()}
             elif op == "success":
                 result = bool(r.success())
+            elif op == "broken":  # optional: a robot that cannot tell answers False
+                broken = getattr(r, "broken", None)
+                result = False if broken is None else bool(broken())
             else:  # video_frame: optional
                 frame = getattr(r, "video_frame", None)
                 result = None if frame is None else frame()
@@ -221,13 +232,20 @@ class RemoteRobot:
     def home(self) -> None:
         self._call("home")
 
-    def reset_scene(self, seed: int | None, placement: Placement | None) -> tuple[Placement, Placement]:
-        r = self._call("reset_scene", seed=None if seed is None else int(seed),
-                       placement=None if placement is None else placement.as_array().tolist())
+    def reset_scene(self, seed: int | None, placement: Placement | None,
+                    physics: Physics | None = None) -> tuple[Placement, Placement]:
+        args = {"seed": None if seed is None else int(seed),
+                "placement": None if placement is None else placement.as_array().tolist()}
+        if physics is not None:
+            args["physics"] = {k: float(getattr(physics, k)) for k in PHYSICS_FIELDS}
+        r = self._call("reset_scene", **args)
         return Placement.from_array(r["placement"]), Placement.from_array(r["requested_placement"])
 
     def success(self) -> bool:
         return bool(self._call("success"))
+
+    def broken(self) -> bool:
+        return bool(self._call("broken"))
 
     def video_frame(self) -> np.ndarray | None:
         return self._call("video_frame")

@@ -25,7 +25,7 @@ import numpy as np
 from ..io import InputError
 from ..robot import allegro
 from ..robot.tactile import TACTILE_SHAPE
-from ..tasks import Placement, Task, make_task
+from ..tasks import Condition, Physics, Placement, Task, make_task
 from ..tasks.base import ACTION_DIM
 from .scene import CONTROL_HZ, CameraConfig
 
@@ -142,7 +142,9 @@ class Robot(Protocol):
 
     def reset_scene(self, seed: int | None, placement: Placement | None) -> tuple[Placement, Placement]:
         """Reset the scene with the object at ``placement`` (None: drawn from the task's training distribution
-        with ``seed``); returns (actual placement, requested placement)."""
+        with ``seed``); returns (actual placement, requested placement). A simulated robot also takes a keyword
+        ``physics`` (:class:`~tavi.tasks.Physics`, the episode's hidden physics; without it the task's nominal
+        physics, or drawn with ``seed`` when ``placement`` is None too)."""
         ...
 
     def success(self) -> bool: ...
@@ -155,15 +157,16 @@ class SimRobot:
     """The simulated hand (:class:`~tavi.envs.TaviEnv`) behind the :class:`Robot` protocol.
 
     Timestamps are the simulation time (s since the last scene reset). ``home()`` moves the targets to the task's
-    home pose over ``home_steps`` control periods, as a rig's homing motion would.
+    home pose over ``home_steps`` control periods, as a rig's homing motion would. ``variation`` is the task's
+    variation regime when ``task`` is a name (it decides the conditions drawn when a reset names none).
     """
 
     def __init__(self, task: str | Task, image_size: int = 84, render_image: bool = True,
-                 render_size: int = 256, home_steps: int = 10):
+                 render_size: int = 256, home_steps: int = 10, variation: str = "full"):
         from .dexterous_env import TaviEnv
 
         self.env = TaviEnv(task, image_size=image_size, render_image=render_image, render_mode="rgb_array",
-                           render_size=render_size)
+                           render_size=render_size, variation=variation)
         self.home_steps = home_steps
         cfg = self.env.config
         home = np.concatenate([cfg.home_joints, cfg.home_arm]).astype(float)
@@ -211,12 +214,29 @@ class SimRobot:
             a[19:] = (1 - w) * start[19:] + w * q1
             self.command(a)
 
-    def reset_scene(self, seed: int | None, placement: Placement | None) -> tuple[Placement, Placement]:
-        self._obs, info = self.env.reset(seed=seed, options={"placement": placement})
+    def reset_scene(self, seed: int | None, placement: Placement | None,
+                    physics: Physics | None = None) -> tuple[Placement, Placement]:
+        if physics is not None:
+            if placement is None:
+                raise ValueError("reset_scene: physics given without a placement")
+            options = {"condition": Condition(placement, physics)}
+        else:
+            options = {"placement": placement}
+        self._obs, info = self.env.reset(seed=seed, options=options)
         return info["placement"], info["requested_placement"]
 
+    @property
+    def condition(self) -> Condition:
+        """Privileged: the episode's condition (requested placement, hidden physics), as ``TaviEnv.condition``."""
+        return self.env.condition
+
     def success(self) -> bool:
-        return bool(self.env.task.success(self.env.model, self.env.data))
+        """The task's success test, False once the object broke (as ``TaviEnv``'s ``info["success"]``)."""
+        return bool(not self.env.broken and self.env.task.success(self.env.model, self.env.data))
+
+    def broken(self) -> bool:
+        """Whether the object broke this episode (hidden physics: squeezed above its break force)."""
+        return bool(self.env.broken)
 
     def video_frame(self) -> np.ndarray:
         """A frame of the camera at the video resolution (``render_size``)."""
@@ -262,8 +282,14 @@ class RobotEnv(gym.Env):
     Observations are the dict of :meth:`Observation.as_dict`; ``reward`` is 0 (TAVI's reward is computed from the
     images); episodes are truncated after the task's ``episode_length`` steps, or early when the safety layer stops
     the robot (``info["safety_stop"]`` names why). ``info`` holds ``success``, ``placement``,
-    ``requested_placement``, ``step``, ``time`` and ``safety`` (this episode's :class:`~tavi.envs.safety.SafetyRecord`
-    as a dict).
+    ``requested_placement``, ``step``, ``time``, ``safety`` (this episode's :class:`~tavi.envs.safety.SafetyRecord`
+    as a dict) and ``broken`` (whether the object broke; asked of a robot that can tell, at the last step only).
+
+    ``reset(seed=, options=)`` takes ``{"condition": c}`` (placement and hidden physics, sent to a robot that can
+    reset its scene; a human reset sets the placement only), ``{"placement": p}`` (the task's nominal physics) or
+    neither (the robot draws a condition with ``seed``; a human reset draws the placement). :attr:`condition` is
+    the episode's condition as far as it is known (``physics`` None where it is not: a real scene, or a remote
+    robot that drew it).
 
     Args:
         robot: the robot; it is wrapped in a :class:`~tavi.envs.safety.SafeRobot` with ``limits`` (always on).
@@ -320,10 +346,13 @@ class RobotEnv(gym.Env):
         })
         self.placement: Placement = self.config.nominal
         self.requested_placement: Placement = self.config.nominal
+        #: The episode's condition (privileged, for experts and evaluation); physics None where unknown.
+        self.condition: Condition = Condition(self.config.nominal, self.task.nominal_physics)
         self.episode = -1
         self._step = 0
         self._obs: Observation | None = None
         self._success = False
+        self._broken = False
 
     @property
     def safety(self):
@@ -338,12 +367,29 @@ class RobotEnv(gym.Env):
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         super().reset(seed=seed)
         options = options or {}
-        p = options.get("placement")
-        requested = None if p is None else (p if isinstance(p, Placement) else Placement.from_array(p))
+        cond, p = options.get("condition"), options.get("placement")
+        physics = None
+        if cond is not None:
+            if not isinstance(cond, Condition):
+                raise ValueError(f"reset option 'condition' must be a tavi.tasks.Condition, got {type(cond).__name__}")
+            requested, physics = cond.placement, cond.physics
+        else:
+            requested = None if p is None else (p if isinstance(p, Placement) else Placement.from_array(p))
         self.episode += 1
         self.robot.start_episode()
         if self.reset_mode == "auto":
-            self.placement, self.requested_placement = self.robot.reset_scene(seed, requested)
+            if physics is not None:
+                self.placement, self.requested_placement = self.robot.reset_scene(seed, requested, physics=physics)
+            else:
+                self.placement, self.requested_placement = self.robot.reset_scene(seed, requested)
+            known = getattr(self.robot.robot, "condition", None)  # a simulation in this process tells it
+            if isinstance(known, Condition):
+                self.condition = known
+            elif cond is not None:
+                self.condition = cond
+            else:
+                self.condition = Condition(self.requested_placement,
+                                           self.task.nominal_physics if requested is not None else None)
         else:
             self.robot.home()
             if requested is None:
@@ -351,6 +397,8 @@ class RobotEnv(gym.Env):
             self.operator.reset_scene(self.config.name, requested, self.episode)
             logger.info("episode %d: the operator reset the scene for placement %s", self.episode, requested)
             self.placement = self.requested_placement = requested
+            self.condition = Condition(requested, None)  # the real object's physics is not known
+        self._broken = False
         self._step = 0
         self._obs = self.robot.observe()
         self.robot.sync_target(self._obs)  # the rate limit starts from the state the episode starts in
@@ -368,6 +416,9 @@ class RobotEnv(gym.Env):
         truncated = self._step >= self.config.episode_length or self.robot.stopped is not None
         if self.success_mode == "auto":
             self._success = self.robot.success()
+            broken = getattr(self.robot.robot, "broken", None)
+            if truncated and broken is not None:
+                self._broken = bool(broken())
         elif truncated:
             self._success = self.operator.label_success(self.episode)
             logger.info("episode %d: the operator labelled it a %s", self.episode,
@@ -380,7 +431,8 @@ class RobotEnv(gym.Env):
     def _info(self) -> dict[str, Any]:
         return {"success": bool(self._success), "placement": self.placement,
                 "requested_placement": self.requested_placement, "step": self._step,
-                "time": self._step / self.robot.info.control_hz, "safety": self.robot.record.to_dict()}
+                "time": self._step / self.robot.info.control_hz, "safety": self.robot.record.to_dict(),
+                "broken": self._broken}
 
     def render(self):
         frame = getattr(self.robot.robot, "video_frame", None)
@@ -402,3 +454,48 @@ def make_robot(spec: str, task: str | Task, image_size: int = 84, timeout: float
 
         return RemoteRobot(spec, timeout=timeout)
     raise InputError(f"--robot: expected 'sim' or tcp://HOST:PORT, got {spec!r}")
+
+
+def make_env(task: str | Task, *, variation: str = "full", image_size: int = 84, robot: str | None = None,
+             reset: str = "auto", success: str = "auto", render_image: bool = True, timeout: float = 10.0,
+             operator: Operator | None = None, limits=None) -> RobotEnv:
+    """The env every trainer and evaluation acts in: ``task`` on a robot, through the safety layer.
+
+    Args:
+        task: task name (in the ``variation`` regime) or a :class:`~tavi.tasks.Task`.
+        image_size: side of the observation image (px); a served robot must serve this size.
+        robot: None or ``"sim"``: the simulated robot in this process (:class:`SimRobot`); ``tcp://HOST:PORT``: a
+            robot server (:class:`~tavi.envs.remote.RemoteRobot`, e.g. ``tavi robot serve --sim`` or a rig's own).
+        reset, success: ``"auto"`` (the robot does it: simulation) or ``"human"`` (the operator, on the terminal).
+        render_image: False: a simulated robot in this process skips rendering (all-zero images), for policies
+            that need none.
+        timeout: seconds a served robot has to answer each request (past it: :class:`RobotTimeout`).
+        operator, limits: see :class:`RobotEnv`.
+
+    A served simulation of another task, or with another image size, is refused (:class:`~tavi.io.InputError`).
+    """
+    task_obj = make_task(task, variation=variation) if isinstance(task, str) else task
+    name = task_obj.config.name
+    if robot is None or robot == "sim":
+        r = SimRobot(task_obj, image_size=image_size, render_image=render_image)
+    elif isinstance(robot, str) and robot.startswith("tcp://"):
+        from .remote import RemoteRobot
+
+        r = RemoteRobot(robot, timeout=timeout)
+        info = r.info
+        problem = None
+        if info.name.startswith("sim:") and info.name != f"sim:{name}":
+            problem = f"serves {info.name}, not the task {name}"
+        elif render_image and tuple(info.image_size) != (image_size, image_size):
+            problem = f"serves {info.image_size[0]}x{info.image_size[1]} images, the run needs {image_size}x{image_size}"
+        if problem:
+            r.close()
+            raise InputError(f"--robot {robot}: the robot {problem}")
+    else:
+        raise InputError(f"--robot: expected tcp://HOST:PORT (or nothing: the simulation in this process), "
+                         f"got {robot!r}")
+    try:
+        return RobotEnv(r, task_obj, reset=reset, success=success, operator=operator, limits=limits)
+    except BaseException:
+        r.close()
+        raise

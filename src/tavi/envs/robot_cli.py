@@ -17,9 +17,10 @@ logger = logging.getLogger(__name__)
 
 
 def serve_sim(task: str, port: int, host: str = "127.0.0.1", image_size: int = 84,
-              stop: threading.Event | None = None) -> int:
+              stop: threading.Event | None = None, variation: str = "full") -> int:
     """Serve the simulated ``task`` robot (:class:`~tavi.envs.robot.SimRobot`) on ``tcp://HOST:PORT`` until ``stop``
-    is set or Ctrl-C; returns the number of requests answered."""
+    is set or Ctrl-C; returns the number of requests answered. ``variation`` only decides the conditions drawn
+    for a ``reset_scene`` that names none (the trainer and the evaluation always send theirs)."""
     from ..tasks import TASK_NAMES
     from .remote import RobotServer
     from .robot import SimRobot
@@ -28,7 +29,9 @@ def serve_sim(task: str, port: int, host: str = "127.0.0.1", image_size: int = 8
         raise InputError(f"--task: unknown task {task!r}; known tasks: {', '.join(TASK_NAMES)}")
     if not 1 <= port <= 65535:
         raise InputError(f"--port: expected 1-65535, got {port}")
-    robot = SimRobot(task, image_size=image_size)
+    if variation not in ("full", "physics"):
+        raise InputError(f"--variation: expected full or physics, got {variation!r}")
+    robot = SimRobot(task, image_size=image_size, variation=variation)
     server = RobotServer(robot, port, host)  # binds now: a port in use fails before anything else
     try:
         return server.serve(stop)
@@ -43,7 +46,7 @@ def cmd_robot_serve(args) -> int:
     if not args.sim:
         raise InputError("tavi robot serve serves the simulation only (--sim); a real rig runs its own server "
                          "with the messages of docs/robot.md")
-    n = serve_sim(args.task, args.port, args.host, args.image_size)
+    n = serve_sim(args.task, args.port, args.host, args.image_size, variation=args.variation)
     logger.info("robot server: %d requests answered", n)
     return 0
 
@@ -60,4 +63,6 @@ def add_robot_commands(subparsers: argparse._SubParsersAction) -> None:
     s.add_argument("--port", type=int, required=True)
     s.add_argument("--host", default="127.0.0.1", help="interface to bind (default: loopback only)")
     s.add_argument("--image-size", type=int, default=84)
+    s.add_argument("--variation", choices=("full", "physics"), default="full",
+                   help="the regime of the conditions drawn for resets that name none (default: %(default)s)")
     s.set_defaults(func=cmd_robot_serve)

@@ -54,7 +54,13 @@ class SafetyStop(RobotError):
 def _default_workspace() -> tuple[tuple[float, float], ...]:
     from .dexterous_env import WORKSPACE
 
-    return tuple(map(tuple, WORKSPACE.tolist()))
+    return tuple(map(tuple, _as_env_bound(WORKSPACE).tolist()))
+
+
+def _as_env_bound(x) -> np.ndarray:
+    """A bound as the simulated env's float32 action space holds it (float64 values of float32 numbers), so that a
+    target the safety layer clips is not moved again, by a rounding, when the env clips it."""
+    return np.asarray(x, dtype=np.float32).astype(np.float64)
 
 
 @dataclass(frozen=True)
@@ -65,8 +71,8 @@ class SafetyLimits:
     offsets untouched in normal use; they stop the jumps of a diverging policy or a bad command.
     """
 
-    joint_low: tuple[float, ...] = tuple(allegro.JOINT_LOW.tolist())
-    joint_high: tuple[float, ...] = tuple(allegro.JOINT_HIGH.tolist())
+    joint_low: tuple[float, ...] = tuple(_as_env_bound(allegro.JOINT_LOW).tolist())
+    joint_high: tuple[float, ...] = tuple(_as_env_bound(allegro.JOINT_HIGH).tolist())
     workspace: tuple[tuple[float, float], ...] = field(default_factory=_default_workspace)
     max_joint_step: float = 0.5
     max_wrist_step: float = 0.1
@@ -188,8 +194,8 @@ class SafeRobot:
         self.robot.home()
         self.sync_target(self.robot.observe())
 
-    def reset_scene(self, seed, placement):
-        return self.robot.reset_scene(seed, placement)
+    def reset_scene(self, seed, placement, **kwargs):
+        return self.robot.reset_scene(seed, placement, **kwargs)
 
     def success(self) -> bool:
         return self.robot.success()

@@ -34,6 +34,10 @@ METHODS = {
 OFFLINE_METHODS = ("tdex", "bet")
 LEARNER_NAMES = ("drqv2", "held_offset", "two_level")
 CONFIG_FILE = "config.json"
+ROBOT_MODES = ("auto", "human")
+#: Settings that say how a run is carried out, not what it trains: ``--resume`` may give them anew (a run trained
+#: on a served robot can continue in process and the other way round), and a checkpoint is not bound to them.
+RUN_ONLY = ("steps", "robot", "reset", "success", "robot_timeout", "save_episodes")
 #: Settings of earlier versions that moved (a run saved with them is an error that says where they went).
 RENAMED = {"agent": "drqv2", "finite_horizon": "drqv2.terminal_at_end (default true)"}
 
@@ -62,6 +66,13 @@ class TrainConfig:
         residual_dims: action dims the residual may change (None: the task's offset mask).
         arm_offset_window: arm offsets on every step (``episode``) or through the demo's reach and grasp (``reach``).
         torch_threads: intra-op threads (0: torch's default).
+        robot: None (the simulated robot in this process) or ``tcp://HOST:PORT``, a robot server
+            (``tavi robot serve --sim`` or a rig's own, docs/robot.md).
+        reset: ``auto`` (the robot resets the scene: simulation) or ``human`` (the operator is asked to).
+        success: ``auto`` (the robot's success test: simulation) or ``human`` (the operator labels each episode).
+        robot_timeout: seconds a served robot has to answer each request; past it the run stops, checkpointed
+            after its last complete episode (continue with ``--resume``).
+        save_episodes: save every training episode as a tavi-demo file ``episodes/NNNNNN.h5`` in the run.
     """
 
     task: str = DEFAULT_TASK
@@ -83,6 +94,11 @@ class TrainConfig:
     residual_dims: tuple[int, ...] | None = None
     arm_offset_window: Literal["episode", "reach"] = "reach"
     torch_threads: int = 1
+    robot: str | None = None
+    reset: Literal["auto", "human"] = "auto"
+    success: Literal["auto", "human"] = "auto"
+    robot_timeout: float = 10.0
+    save_episodes: bool = True
     drqv2: DrQv2Config = field(default_factory=DrQv2Config)
     held_offset: HeldOffsetConfig = field(default_factory=HeldOffsetConfig)
 
@@ -129,6 +145,15 @@ class TrainConfig:
             self.residual_dims = tuple(int(d) for d in self.residual_dims)
             if not self.residual_dims or any(not 0 <= d < 22 for d in self.residual_dims):
                 raise ValueError(f"residual_dims must be action dims in [0, 22), got {self.residual_dims}")
+        if self.robot is not None and not (isinstance(self.robot, str) and self.robot.startswith("tcp://")
+                                           and len(self.robot) > len("tcp://")):
+            raise ValueError(f"robot must be tcp://HOST:PORT (or None: the simulation in this process), "
+                             f"got {self.robot!r}")
+        for name in ("reset", "success"):
+            if getattr(self, name) not in ROBOT_MODES:
+                raise ValueError(f"{name} must be one of {ROBOT_MODES}, got {getattr(self, name)!r}")
+        if not self.robot_timeout > 0:
+            raise ValueError(f"robot_timeout must be > 0 s, got {self.robot_timeout}")
         if isinstance(self.drqv2, dict):
             self.drqv2 = DrQv2Config(**self.drqv2)
         if isinstance(self.held_offset, dict):
@@ -158,6 +183,11 @@ class TrainConfig:
             p = getattr(self, name)
             if p and not resolve(p, base).is_file():
                 raise ValueError(f"{name}: encoder file not found: {resolve(p, base)}")
+
+    def trained_settings(self) -> dict:
+        """:meth:`to_dict` without the :data:`RUN_ONLY` settings: what a checkpoint and ``--resume`` must agree
+        on."""
+        return {k: v for k, v in self.to_dict().items() if k not in RUN_ONLY}
 
     def to_dict(self) -> dict:
         d = asdict(self)

@@ -15,6 +15,13 @@ comes from :mod:`tavi.learner.learners`, and owns its context, buffer and update
 After each episode a checkpoint with everything needed to continue (the agent's state, every RNG state, the reward
 scale, the history) is written atomically, and ``policy.pt`` with what acting needs; ``resume=True`` continues
 from the checkpoint exactly.
+
+The env comes from :func:`tavi.envs.make_env`: the simulated robot in this process, or a robot server
+(``config.robot``, ``tcp://HOST:PORT``), always through the safety layer; scene resets and success labels are
+automatic or asked of the operator (``config.reset`` / ``config.success``). A robot that stops answering
+(:class:`~tavi.envs.robot.RobotError`, e.g. :class:`~tavi.envs.robot.RobotTimeout`) stops the run with a
+:class:`RobotStopped` error; the checkpoint holds every episode completed before it. Every training episode is also
+saved as a tavi-demo file ``episodes/NNNNNN.h5`` (``config.save_episodes``).
 """
 
 from __future__ import annotations
@@ -30,15 +37,16 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from ..envs import TaviEnv
+from ..envs import make_env
 from ..envs.dexterous_env import _action_bounds
+from ..envs.robot import RobotError
 from ..envs.rollout import ExpertPolicy, run_episode
 from ..io import InputError, atomic_file
 from ..reward import RewardConfig
 from ..reward.ot import ot_rewards
 from ..tasks import make_task
 from .agent import EpisodeStart, LearnerSetup, RewardScale
-from .config import CONFIG_FILE, TrainConfig, relative_to_run, resolve
+from .config import CONFIG_FILE, RUN_ONLY, TrainConfig, relative_to_run, resolve
 from .features import FeatureExtractor, physical_std_floors
 from .learners import make_agent, policy_state_of
 from .residual import ACTION_DIM, ARM_DIMS, compose_action, demo_reach_window, executed_offset
@@ -47,7 +55,18 @@ log = logging.getLogger(__name__)
 
 CHECKPOINT = "checkpoint.pt"
 POLICY = "policy.pt"
+EPISODES = "episodes"
 POLICY_FORMAT, POLICY_VERSION = "tavi-policy", 1
+
+
+class RobotStopped(RobotError):
+    """The robot failed during training (e.g. its server stopped answering); the run is checkpointed after its last
+    complete episode and continues with ``tavi train --out DIR --resume``."""
+
+
+def episode_path(run_dir: str | os.PathLike, episode: int) -> Path:
+    """The tavi-demo file of training episode ``episode`` (0-based): ``run_dir/episodes/NNNNNN.h5``."""
+    return Path(run_dir) / EPISODES / f"{episode:06d}.h5"
 
 
 def _load_encoder(path):
@@ -115,7 +134,8 @@ class TaviTrainer:
         self.run_dir = Path(run_dir)
         c.check_files(self.run_dir)
         self.task = check_settings(c)
-        self.env = TaviEnv(self.task, image_size=c.image_size, render_mode="rgb_array")
+        self.env = make_env(self.task, image_size=c.image_size, robot=c.robot, reset=c.reset, success=c.success,
+                            timeout=c.robot_timeout)
         self.low, self.high = _action_bounds()
         self.mask = offset_mask(c, self.task)
         self.scale = self.task.config.offset_scale.astype(np.float64)
@@ -185,8 +205,9 @@ class TaviTrainer:
                     condition=None) -> dict:
         """One episode (training, or evaluation with the agent's mean action when ``train`` is False), at
         ``condition`` (placement and hidden physics), or at ``placement`` with the task's nominal physics, or, with
-        neither, at a condition drawn from the training distribution. Returns its summary, with ``frames`` (video)
-        and the executed ``actions`` (T, 23)."""
+        neither, at a condition drawn from the training distribution. Returns its summary, with ``frames`` (video),
+        the composed ``actions`` (T, 23), and ``record``: the episode's ``observations`` (T + 1 dicts), the
+        ``executed`` targets (T, 23, after the safety layer), the ``seed`` and the ``safety`` record."""
         c, env = self.config, self.env
         if condition is None and placement is None:
             condition = self.task.sample_condition(self.place_rng)
@@ -198,7 +219,7 @@ class TaviTrainer:
         physics = env.condition.physics
         vec, img = self.policy_vector(obs, 0)
         self.agent.episode_start(EpisodeStart(obs, vec), train)
-        imgs, obs_list, frames, actions = [img], [obs], [], []
+        imgs, obs_list, frames, actions, sent = [img], [obs], [], [], []
         if video:
             frames.append(env.render())
         metrics: dict[str, float] = {}
@@ -209,6 +230,7 @@ class TaviTrainer:
             action = compose_action(base, out, self.scale, self.mask, self.low, self.high, self.pivot)
             actions.append(action)
             obs, _, _, truncated, info = env.step(action)
+            sent.append(env.target)
             next_vec, img = self.policy_vector(obs, t + 1)
             imgs.append(img)
             obs_list.append(obs)
@@ -237,8 +259,11 @@ class TaviTrainer:
                 "success": success, "broken": bool(info.get("broken", False)),
                 "placement": [placement.x, placement.y, placement.yaw],
                 "physics": None if physics is None else {"mass": float(physics.mass), "friction": float(physics.friction)},
-                "frames": frames,
-                "actions": np.stack(actions), **{k: float(v) for k, v in metrics.items()}}
+                "frames": frames, "actions": np.stack(actions),
+                "record": {"observations": obs_list, "executed": np.stack(sent), "seed": seed,
+                           "requested_placement": env.requested_placement, "placement": env.placement,
+                           "safety": info.get("safety")},
+                **{k: float(v) for k, v in metrics.items()}}
 
     # -------------------------------------------------------------------------------------------- state
     def state_dict(self) -> dict:
@@ -248,8 +273,7 @@ class TaviTrainer:
                 "examples": self.examples, "config": self.config.to_dict()}
 
     def load_state_dict(self, s: dict, source: str = CHECKPOINT) -> None:
-        saved = {k: v for k, v in TrainConfig.from_dict(s["config"], source).to_dict().items() if k != "steps"}
-        if saved != {k: v for k, v in self.config.to_dict().items() if k != "steps"}:
+        if TrainConfig.from_dict(s["config"], source).trained_settings() != self.config.trained_settings():
             raise ValueError(f"{source}: the checkpoint was written with other settings than config.json")
         self.agent.load_state_dict(s["agent"])
         self.reward_scale.load_state_dict(s["reward_scale"])
@@ -274,6 +298,52 @@ class TaviTrainer:
         _atomic_torch_save(self.state_dict(), self.run_dir / CHECKPOINT)
         _atomic_torch_save(self.policy_state(), self.run_dir / POLICY)
 
+    def episode_demo(self, ep: dict, record: dict):
+        """A training episode as a :class:`tavi.data.Demo` (every stream at the control rate, on the episode's
+        clock: observation k at k / control_hz s, action k sent then)."""
+        from ..data.demo import Demo, Stream
+
+        obs = record["observations"]
+        hz = float(self.env.robot.info.control_hz)
+        t_obs = np.arange(len(obs)) / hz
+        acts = np.asarray(record["executed"], dtype=np.float32)
+        t_act = t_obs[:len(acts)].copy()
+        streams = {k: Stream(np.stack([o[k] for o in obs]), t_obs, units, desc, hz) for k, units, desc in (
+            ("image", "rgb", "task camera"), ("tactile", "N", "taxel forces"),
+            ("hand_joints", "rad", "measured joint angles"), ("arm_pose", "m, quaternion wxyz", "palm pose"))}
+        streams["hand_commanded"] = Stream(acts[:, :16].copy(), t_act, "rad", "joint targets, when sent", hz)
+        streams["arm_commanded"] = Stream(acts[:, 16:].copy(), t_act, "m, quaternion wxyz", "palm targets, when sent",
+                                          hz)
+        info = self.env.robot.info
+        req, act = record["requested_placement"], record["placement"]
+        meta = {"episode": ep["episode"], "step": ep["step"], "seed": record["seed"], "success": ep["success"],
+                "broken": ep["broken"], "reward": ep["reward"], "placement": [act.x, act.y, act.yaw],
+                "requested_placement": [req.x, req.y, req.yaw], "physics": ep["physics"],
+                "policy": f"tavi training ({self.config.method}, learner {self.config.learner})",
+                "image_size": self.config.image_size, "safety": record["safety"],
+                "actions": "executed targets (after the safety layer), sent at the control rate"}
+        camera = {"name": "front", **(asdict(self.env.camera) if self.env.camera is not None else
+                                      {"width": self.config.image_size, "height": self.config.image_size})}
+        camera.update(width=self.config.image_size, height=self.config.image_size)
+        return Demo(task=self.task.config.name, streams=streams, actions=acts, action_timestamps=t_act,
+                    robot=info.name, source="sim" if info.name.startswith("sim:") else "real", control_hz=hz,
+                    metadata=_plain(meta), camera=_plain(camera))
+
+    def save_episode(self, ep: dict, record: dict) -> Path | None:
+        """Write the episode's tavi-demo file (atomically); an episode that does not fit the format (e.g. a
+        non-finite reading that stopped it) is logged and skipped."""
+        from ..data.demo import DemoFormatError, save_demo
+
+        path = episode_path(self.run_dir, ep["episode"])
+        if path.exists():  # left by a run stopped between this file and its checkpoint: the episode is run again
+            log.info("%s: replaced (the episode was not in the checkpoint)", path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        try:
+            return save_demo(self.episode_demo(ep, record), path)
+        except DemoFormatError as e:
+            log.warning("episode %d not saved as a demo: %s", ep["episode"], e)
+            return None
+
     def writer(self):
         if self._writer is None:
             try:
@@ -288,7 +358,9 @@ class TaviTrainer:
     def train(self, progress: bool = True, max_episodes: int | None = None) -> dict:
         """Train whole episodes while the next one fits in ``config.steps`` env steps (or ``max_episodes`` more
         episodes, for tests): the budget is never exceeded. A checkpoint is written after every episode, so an
-        interruption (Ctrl-C) loses at most the running episode."""
+        interruption (Ctrl-C) loses at most the running episode. A robot failure (:class:`RobotError`, e.g. its
+        server stopped answering) raises :class:`RobotStopped` after closing the env: the checkpoint then holds
+        every completed episode, and nothing of the interrupted one."""
         from tqdm.auto import tqdm
 
         from ..data.video import write_video
@@ -301,9 +373,19 @@ class TaviTrainer:
         try:
             while self.global_step + episode_steps <= c.steps and (max_episodes is None or done_here < max_episodes):
                 video = c.video_every > 0 and self.episode % c.video_every == 0
-                ep = self.run_episode(train=True, video=video)
+                step0 = self.global_step
+                try:
+                    ep = self.run_episode(train=True, video=video)
+                except RobotError as e:
+                    self.env.close()
+                    raise RobotStopped(
+                        f"{e}; training stopped in episode {self.episode}, the run in {self.run_dir} is "
+                        f"checkpointed after {self.episode} complete episodes ({step0} env steps): continue with tavi train --out {self.run_dir} --resume") from e
                 frames = ep.pop("frames")
                 ep.pop("actions")
+                record = ep.pop("record")
+                if c.save_episodes:
+                    self.save_episode(ep, record)
                 if video:
                     write_video(frames, self.run_dir / "videos" / f"episode_{self.episode:04d}.mp4")
                 self.history.append(ep)
@@ -324,6 +406,21 @@ class TaviTrainer:
             if self._writer:
                 self._writer.flush()
         return {"episodes": self.episode, "env_steps": self.global_step, "wall_s": time.perf_counter() - t0}
+
+
+def _plain(x):
+    """JSON-ready values (numpy scalars and arrays, tuples, infinities as None)."""
+    if isinstance(x, dict):
+        return {str(k): _plain(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_plain(v) for v in x]
+    if isinstance(x, np.ndarray):
+        return _plain(x.tolist())
+    if isinstance(x, np.generic):
+        x = x.item()
+    if isinstance(x, float) and not np.isfinite(x):
+        return None
+    return x
 
 
 def _to_torch(x):
@@ -372,14 +469,20 @@ def read_checkpoint(path: str | os.PathLike) -> dict:
 
 
 def train_tavi(config: TrainConfig | None, run_dir: str | os.PathLike, resume: bool = False, progress: bool = True,
-               max_episodes: int | None = None, overwrite: bool = False, steps: int | None = None) -> TaviTrainer:
+               max_episodes: int | None = None, overwrite: bool = False, steps: int | None = None,
+               run_options: dict | None = None) -> TaviTrainer:
     """Train (or continue a run) and return the trainer; the run directory holds config.json, checkpoint.pt,
-    policy.pt, videos.
+    policy.pt, episodes/, videos.
 
     Args:
         config: the settings (None with ``resume``: the run's own config.json).
         resume: continue the run in ``run_dir``; ``steps`` then extends its budget (never below what was trained).
         overwrite: replace an existing run in ``run_dir`` (without it, an existing run is an error).
+        run_options: with ``resume``, new values of the :data:`~tavi.learner.config.RUN_ONLY` settings other than
+            ``steps`` (``robot``, ``reset``, ``success``, ``robot_timeout``, ``save_episodes``), e.g. the address
+            of a robot server started again elsewhere.
+    Raises:
+        RobotStopped: the robot failed; the run is checkpointed after its last complete episode.
     """
     from ..io import check_output_dir
 
@@ -387,11 +490,18 @@ def train_tavi(config: TrainConfig | None, run_dir: str | os.PathLike, resume: b
     if resume:
         saved = read_config(run_dir)
         ckpt = read_checkpoint(run_dir / CHECKPOINT)
-        if config is not None and {k: v for k, v in config.to_dict().items() if k != "steps"} != \
-                {k: v for k, v in saved.to_dict().items() if k != "steps"}:
+        if config is not None and config.trained_settings() != saved.trained_settings():
             raise InputError(f"{run_dir / CONFIG_FILE}: --resume continues the run with its own settings; give "
-                             "only --steps to extend it")
+                             f"only --steps to extend it (or {', '.join(RUN_ONLY[1:])})")
         config = saved
+        bad = set(run_options or {}) - set(RUN_ONLY[1:])
+        if bad:
+            raise ValueError(f"run_options: not settings that --resume may change: {sorted(bad)}")
+        if run_options:
+            try:
+                config = TrainConfig.from_dict({**config.to_dict(), **run_options}, "--resume")
+            except ValueError as e:
+                raise InputError(str(e)) from None
         if steps is not None:
             if steps < ckpt["global_step"]:
                 raise InputError(f"--steps {steps} is less than the {ckpt['global_step']} steps the run in "
