@@ -86,3 +86,134 @@ def test_training_through_the_robot_interface_is_bit_identical_to_the_plain_env(
         if cam is not None:
             assert cam.pop("width") == cam.pop("height")
     _same_state(a, b)
+
+
+# ----------------------------------------------------------------------------------------- episodes as demo files
+def test_every_training_episode_is_saved_as_a_demo_file(image_encoder, tmp_path):
+    from tavi.data import load_demo
+
+    tr = train_tavi(_cfg(image_encoder), tmp_path / "run", progress=False, max_episodes=2)
+    files = sorted((tmp_path / "run" / "episodes").iterdir())
+    assert [f.name for f in files] == ["000000.h5", "000001.h5"]
+    for ep, f in zip(tr.history, files):
+        demo = load_demo(f)
+        assert demo.task == "peg_insertion" and demo.robot == "sim:peg_insertion" and demo.source == "sim"
+        n = ep["step"] - (tr.history[ep["episode"] - 1]["step"] if ep["episode"] else 0)
+        assert len(demo) == n == 95
+        assert len(demo.streams["image"]) == n + 1 and demo.streams["image"].data.shape[1:] == (84, 84, 3)
+        m = demo.metadata
+        assert m["episode"] == ep["episode"] and m["success"] == ep["success"]
+        assert m["reward"] == pytest.approx(ep["reward"]) and m["placement"] is not None
+        assert set(m["safety"]["counts"]) >= {"joint_limit", "wrist_rate"}
+    # the file is the episode: its commands, sent again at its condition and seed, give its observations again
+    from tavi.tasks import Condition, Physics, Placement
+
+    demo = load_demo(files[1])
+    m = demo.metadata
+    ph = {k: np.inf if v is None else v for k, v in m["physics"].items()}
+    env = make_env("peg_insertion")
+    try:
+        obs, _ = env.reset(seed=m["seed"], options={"condition": Condition(Placement(*m["requested_placement"]),
+                                                                            Physics(**ph))})
+        np.testing.assert_array_equal(obs["image"], demo.streams["image"].data[0])
+        for a in demo.actions:
+            obs, *_ = env.step(a)
+        # (the file holds the commands as float32: equal up to that rounding)
+        np.testing.assert_allclose(obs["hand_joints"], demo.streams["hand_joints"].data[-1], atol=1e-3)
+        np.testing.assert_allclose(obs["arm_pose"], demo.streams["arm_pose"].data[-1], atol=1e-3)
+    finally:
+        env.close()
+
+
+# ------------------------------------------------------------------------------------------ human reset / success
+def test_human_reset_and_success_reach_the_trainer(image_encoder, tmp_path, monkeypatch):
+    # the demo's episode and one training episode: Enter for each reset, then the success labels
+    monkeypatch.setattr(sys, "stdin", io.StringIO("\ny\n\nmaybe\nn\n"))
+    prompts = io.StringIO()
+    monkeypatch.setattr(sys, "stderr", prompts)
+    tr = train_tavi(_cfg(image_encoder, reset="human", success="human"), tmp_path / "run", progress=False,
+                    max_episodes=1)
+    text = prompts.getvalue()
+    assert text.count("reset the peg_insertion scene: object at x=") == 2
+    assert "please answer y or n" in text and text.count("success? [y/n]") == 3
+    assert tr.history[0]["success"] is False and tr.history[0]["physics"] is None  # a real scene's is unknown
+    saved = json.loads((tmp_path / "run" / "config.json").read_text())
+    assert saved["reset"] == saved["success"] == "human"
+
+
+# ------------------------------------------------------------------------------------ a robot server that dies
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _tavi(*args: str) -> list[str]:
+    return [sys.executable, "-c", "import sys; from tavi.cli import main; sys.exit(main(sys.argv[1:]))", *args]
+
+
+def _env() -> dict:
+    return {**os.environ, "PYTHONPATH": f"{SRC}{os.pathsep}{os.environ.get('PYTHONPATH', '')}"}
+
+
+def _start_server(port: int, cwd: Path) -> subprocess.Popen:
+    """``tavi robot serve --sim`` in a subprocess; returns once it answers."""
+    from tavi.envs.remote import RemoteRobot
+
+    proc = subprocess.Popen(_tavi("robot", "serve", "--sim", "--task", "peg_insertion", "--port", str(port)),
+                            env=_env(), cwd=cwd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    deadline = time.monotonic() + 90
+    while True:
+        try:
+            RemoteRobot(f"tcp://127.0.0.1:{port}", timeout=1.0).close()
+            return proc
+        except RobotTimeout:
+            assert proc.poll() is None, proc.stderr.read().decode()
+            assert time.monotonic() < deadline, "the robot server did not start within 90 s"
+
+
+@pytest.mark.slow
+def test_killed_server_stops_training_cleanly_and_resume_keeps_every_episode(image_encoder, tmp_path):
+    port = _free_port()
+    run = tmp_path / "run"
+    steps = 4 * 95
+    server = _start_server(port, tmp_path)
+    try:
+        train = subprocess.Popen(_tavi("train", "--out", str(run), "--task", "peg_insertion", "--image-encoder",
+                                       image_encoder, "--robot", f"tcp://127.0.0.1:{port}", "--robot-timeout", "2",
+                                       "--steps", str(steps), "--video-every", "0", "--no-progress"),
+                                 env=_env(), cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+        deadline = time.monotonic() + 300
+        while not episode_path(run, 1).exists():  # kill the server in episode 2 (or just after episode 1)
+            assert train.poll() is None, train.stderr.read().decode()
+            assert time.monotonic() < deadline, "two training episodes took more than 300 s"
+            time.sleep(0.05)
+        server.kill()
+        server.wait(10)
+        out, err = train.communicate(timeout=120)
+        lines = err.decode().strip().splitlines()
+        assert train.returncode == 1, err.decode()
+        assert len(lines) == 1 and lines[0].startswith("error: RobotStopped: robot at tcp://127.0.0.1:"), lines
+        assert "no reply to" in lines[0] and "--resume" in lines[0]
+        before = read_checkpoint(run / "checkpoint.pt")
+        kept = before["episode"]
+        assert 2 <= kept < 4 and [h["episode"] for h in before["history"]] == list(range(kept))
+        assert all(episode_path(run, i).exists() for i in range(kept))
+
+        server = _start_server(port, tmp_path)  # the server is back: the run continues where it stopped
+        done = subprocess.run(_tavi("train", "--out", str(run), "--resume", "--no-progress"), env=_env(),
+                              cwd=tmp_path, capture_output=True, timeout=600)
+        assert done.returncode == 0, done.stderr.decode()
+        assert json.loads(done.stdout)["episodes"] == 4
+    finally:
+        for p in (server,):
+            if p.poll() is None:
+                p.kill()
+                p.wait(10)
+    after = read_checkpoint(run / "checkpoint.pt")
+    assert after["history"][:kept] == before["history"]  # every completed episode kept, unchanged
+    assert [h["episode"] for h in after["history"]] == [0, 1, 2, 3]
+    assert sorted(f.name for f in (run / "episodes").iterdir()) == [f"{i:06d}.h5" for i in range(4)]
+    # and the interrupted run over the network is the uninterrupted in-process run, episode for episode
+    ref = train_tavi(_cfg(image_encoder, steps=steps, save_episodes=False), tmp_path / "ref", progress=False)
+    assert after["history"] == ref.history

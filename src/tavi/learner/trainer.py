@@ -262,7 +262,7 @@ class TaviTrainer:
                 "frames": frames, "actions": np.stack(actions),
                 "record": {"observations": obs_list, "executed": np.stack(sent), "seed": seed,
                            "requested_placement": env.requested_placement, "placement": env.placement,
-                           "safety": info.get("safety")},
+                           "safety": info.get("safety"), "physics": physics},
                 **{k: float(v) for k, v in metrics.items()}}
 
     # -------------------------------------------------------------------------------------------- state
@@ -318,7 +318,8 @@ class TaviTrainer:
         req, act = record["requested_placement"], record["placement"]
         meta = {"episode": ep["episode"], "step": ep["step"], "seed": record["seed"], "success": ep["success"],
                 "broken": ep["broken"], "reward": ep["reward"], "placement": [act.x, act.y, act.yaw],
-                "requested_placement": [req.x, req.y, req.yaw], "physics": ep["physics"],
+                "requested_placement": [req.x, req.y, req.yaw],
+                "physics": None if record["physics"] is None else asdict(record["physics"]),
                 "policy": f"tavi training ({self.config.method}, learner {self.config.learner})",
                 "image_size": self.config.image_size, "safety": record["safety"],
                 "actions": "executed targets (after the safety layer), sent at the control rate"}
