@@ -217,3 +217,45 @@ def test_killed_server_stops_training_cleanly_and_resume_keeps_every_episode(ima
     # and the interrupted run over the network is the uninterrupted in-process run, episode for episode
     ref = train_tavi(_cfg(image_encoder, steps=steps, save_episodes=False), tmp_path / "ref", progress=False)
     assert after["history"] == ref.history
+
+
+# ------------------------------------------------------------------------------------------------- evaluation
+def test_evaluation_through_the_robot_interface_and_a_served_robot_equals_the_plain_env(capsys):
+    import threading
+
+    from tavi.cli import main
+    from tavi.envs.remote import RobotServer
+    from tavi.envs.robot import SimRobot
+    from tavi.evaluation import evaluate
+    from tavi.tasks.touch import PrivilegedExpertPolicy
+
+    results = []
+    for env in (TaviEnv("peg_insertion", render_image=False), make_env("peg_insertion", render_image=False)):
+        res, _ = evaluate(env, PrivilegedExpertPolicy(env), placements="random", episodes=3, seed=5)
+        env.close()
+        results.append(res.to_dict())
+    assert results[0] == results[1] and results[0]["successes"] > 0
+
+    robot, port, stop = SimRobot("peg_insertion", image_size=32), _free_port(), threading.Event()
+    server = RobotServer(robot, port)
+
+    def serve():
+        server.serve(stop)
+        robot.close()
+
+    thread = threading.Thread(target=serve, daemon=True)
+    thread.start()
+    try:
+        args = ["eval", "--task", "peg_insertion", "--policy", "expert", "--placements", "random", "--episodes", "3",
+                "--seed", "5", "--json", "--no-progress"]
+        assert main(args + ["--robot", f"tcp://127.0.0.1:{port}"]) == 0
+        served = json.loads(capsys.readouterr().out)
+        assert served == results[0]
+        # a served robot of another image size is refused for a policy that needs images
+        with pytest.raises(InputError, match="serves 32x32 images, the run needs 84x84"):
+            make_env("peg_insertion", robot=f"tcp://127.0.0.1:{port}")
+        with pytest.raises(InputError, match="serves sim:peg_insertion, not the task sponge_flipping"):
+            make_env("sponge_flipping", robot=f"tcp://127.0.0.1:{port}", render_image=False)
+    finally:
+        stop.set()
+        thread.join(10)

@@ -38,7 +38,7 @@ def cmd_demo(args) -> int:
 
 
 def cmd_eval(args) -> int:
-    from .envs import TaviEnv
+    from .envs import make_env
     from .evaluation import OpenLoopPolicy, evaluate
     from .io import InputError, check_output_dir, check_output_file
     from .pipeline import demo_actions, write_json
@@ -54,11 +54,11 @@ def cmd_eval(args) -> int:
     if args.demo and args.policy != "openloop":
         raise InputError(f"--demo {args.demo}: only used with --policy openloop, not {args.policy!r}")
     variation = args.variation or "full"
+    robot = {"robot": args.robot, "reset": args.reset, "success": args.success, "timeout": args.robot_timeout}
     if args.policy == "expert":  # the scripted expert, told each episode's hidden physics (an upper bound)
         from .tasks.touch import PrivilegedExpertPolicy
 
-        env = TaviEnv(args.task, variation=variation, render_image=False,
-                      render_mode="rgb_array" if args.video_dir else None)
+        env = make_env(args.task, variation=variation, render_image=False, **robot)
         policy = PrivilegedExpertPolicy(env)
     elif args.policy == "openloop":
         if args.demo:
@@ -70,8 +70,7 @@ def cmd_eval(args) -> int:
             actions = demo.actions
         else:
             actions = demo_actions(args.task, seed=args.seed)
-        env = TaviEnv(args.task, variation=variation, render_image=False,
-                      render_mode="rgb_array" if args.video_dir else None)
+        env = make_env(args.task, variation=variation, render_image=False, **robot)
         policy = OpenLoopPolicy(actions)
     else:
         from .learner.policy import load_policy
@@ -81,8 +80,8 @@ def cmd_eval(args) -> int:
         policy = load_policy(args.policy)
         if policy.task != args.task:
             raise InputError(f"{args.policy}: trained on {policy.task!r}, not on --task {args.task!r}")
-        env = TaviEnv(args.task, image_size=policy.image_size, variation=args.variation or policy.variation,
-                      render_mode="rgb_array" if args.video_dir else None)
+        env = make_env(args.task, image_size=policy.image_size, variation=args.variation or policy.variation,
+                       **robot)
     res, episodes = evaluate(env, policy, placements=args.placements, seed=args.seed, episodes=args.episodes,
                              video_episodes=n_video, progress=not args.no_progress)
     out = res.to_dict()
@@ -99,6 +98,20 @@ def cmd_eval(args) -> int:
     else:
         print(f"{res.task} {res.policy} on {res.placements} placements: {res.successes}/{res.episodes} successes")
     return 0
+
+
+def _add_robot_options(p: argparse.ArgumentParser) -> None:
+    """``--robot``, ``--reset``, ``--success``, ``--robot-timeout`` (the same settings as ``tavi train``'s)."""
+    from . import argtypes as at
+
+    p.add_argument("--robot", help="tcp://HOST:PORT of a robot server (tavi robot serve --sim, or a rig's own); "
+                                   "default: the simulation in this process")
+    p.add_argument("--reset", choices=("auto", "human"), default="auto",
+                   help="who resets the scene between episodes (default: %(default)s: the simulation)")
+    p.add_argument("--success", choices=("auto", "human"), default="auto",
+                   help="who labels each episode's success (default: %(default)s: the task's test)")
+    p.add_argument("--robot-timeout", type=at.positive, default=10.0,
+                   help="seconds a robot server has to answer each request (default: %(default)s)")
 
 
 class _PassThrough(argparse.ArgumentParser):
@@ -249,6 +262,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="number of random placements (default: %(default)s)")
     e.add_argument("--video-dir", help="write mp4s of the first episodes here (default: no videos)")
     e.add_argument("--videos", type=at.count0, default=2, help="how many episodes get a video (default: %(default)s)")
+    _add_robot_options(e)
     e.add_argument("--out", help="also write the JSON result to this file (default: print only)")
     e.add_argument("--overwrite", action="store_true", help="replace an existing --out file or --video-dir videos")
     e.add_argument("--no-progress", action="store_true", help="no progress bar")

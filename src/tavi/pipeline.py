@@ -72,7 +72,7 @@ def run_main(config: RunConfig) -> dict:
     """
     from .data import record_demo, save_demo, write_video
     from .encoders.cli import train_command
-    from .envs import TaviEnv
+    from .envs import TaviEnv, make_env
     from .evaluation import OpenLoopPolicy, evaluate
     from .evaluation.report import write_report
     from .learner.policy import load_policy
@@ -121,10 +121,11 @@ def run_main(config: RunConfig) -> dict:
 
     # 4. evaluation at the 10 evaluation conditions: the trained policy against its open-loop base policy
     policy = load_policy(out / "train")
-    eval_env = TaviEnv(trainer.task, image_size=cfg.image_size, render_mode="rgb_array")
+    robot = {"robot": cfg.robot, "reset": cfg.reset, "success": cfg.success, "timeout": cfg.robot_timeout}
+    eval_env = make_env(trainer.task, image_size=cfg.image_size, **robot)
     tavi_res, eps = evaluate(eval_env, policy, placements="eval", seed=seed, video_episodes=2, final_frames=True)
     videos = [str(write_video(ep.frames, out / "eval" / f"tavi_{i:02d}.mp4")) for i, ep in enumerate(eps[:2])]
-    fast = TaviEnv(trainer.task, render_image=False, render_mode="rgb_array")  # the base needs no image input
+    fast = make_env(trainer.task, render_image=False, **robot)  # the base needs no image input
     base_res, base_eps = evaluate(fast, OpenLoopPolicy(demo.actions), placements="eval", seed=seed,
                                   final_frames=True)
     final_frames = {"TAVI": [ep.frames[-1] for ep in eps], "open-loop base policy": [ep.frames[-1] for ep in base_eps]}
