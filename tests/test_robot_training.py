@@ -105,6 +105,14 @@ def test_every_training_episode_is_saved_as_a_demo_file(image_encoder, tmp_path)
         assert m["episode"] == ep["episode"] and m["success"] == ep["success"]
         assert m["reward"] == pytest.approx(ep["reward"]) and m["placement"] is not None
         assert set(m["safety"]["counts"]) >= {"joint_limit", "wrist_rate"}
+    # the run's episodes are data like any demonstration: validated, inspected, exported to LeRobot
+    from tavi.cli import main
+
+    assert main(["data", "validate", str(tmp_path / "run" / "episodes")]) == 0
+    assert main(["data", "inspect", str(tmp_path / "run" / "episodes"), "--no-figure", "--no-progress", "--json"]) == 0
+    assert main(["data", "export", str(tmp_path / "run" / "episodes"), "--format", "lerobot", "--out",
+                 str(tmp_path / "lerobot"), "--no-progress", "--json"]) == 0
+    assert (tmp_path / "lerobot" / "meta" / "info.json").is_file()
     # the file is the episode: its commands, sent again at its condition and seed, give its observations again
     from tavi.tasks import Condition, Physics, Placement
 

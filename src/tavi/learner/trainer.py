@@ -108,8 +108,8 @@ def _make_task(config: TrainConfig):
 
 
 def check_settings(config: TrainConfig):
-    """Checks of the settings against the task that need no env, no demo and no encoder (done before any work);
-    returns the task."""
+    """Checks of the settings against the task that need no demo and no encoder (done before any work), and that a
+    ``robot`` server answers and fits; returns the task."""
     from .config import OFFLINE_METHODS
     from .learners import check_learner
 
@@ -121,6 +121,14 @@ def check_settings(config: TrainConfig):
         raise ValueError(f"steps ({config.steps}) is less than one {config.task} episode "
                          f"({task.config.episode_length} env steps): nothing would be trained")
     check_learner(config, offset_mask(config, task))
+    if config.robot is not None:  # a robot server that is not there, or serves another task, fails now
+        from ..envs.robot import RobotTimeout
+
+        try:
+            make_env(task, image_size=config.image_size, robot=config.robot, reset=config.reset,
+                     success=config.success, timeout=config.robot_timeout).close()
+        except RobotTimeout as e:
+            raise InputError(f"--robot {config.robot}: no robot answers there ({e})") from None
     return task
 
 
