@@ -267,3 +267,23 @@ def test_evaluation_through_the_robot_interface_and_a_served_robot_equals_the_pl
     finally:
         stop.set()
         thread.join(10)
+
+
+def test_resume_may_change_the_run_only_settings_and_nothing_else(image_encoder, tmp_path, capsys):
+    from tavi.cli import main
+
+    run = tmp_path / "run"
+    train_tavi(_cfg(image_encoder, steps=3 * 95), run, progress=False, max_episodes=1)
+    with pytest.raises(ValueError, match="not settings that --resume may change"):
+        train_tavi(None, run, resume=True, run_options={"seed": 3})
+    assert main(["train", "--out", str(run), "--resume", "--seed", "3", "--no-progress"]) == 2
+    assert "--resume continues the run with its own settings; got seed" in capsys.readouterr().err
+    assert main(["train", "--out", str(run), "--resume", "--robot", "tcp://127.0.0.1:1", "--robot-timeout", "0.5",
+                 "--no-progress"]) == 2
+    assert "--robot tcp://127.0.0.1:1: no robot answers there" in capsys.readouterr().err
+    assert main(["train", "--out", str(run), "--resume", "--no-save-episodes", "--steps", "190", "--no-progress"]) == 0
+    capsys.readouterr()
+    saved = json.loads((run / "config.json").read_text())
+    assert saved["save_episodes"] is False and saved["steps"] == 190
+    assert read_checkpoint(run / "checkpoint.pt")["episode"] == 2
+    assert sorted(f.name for f in (run / "episodes").iterdir()) == ["000000.h5"]  # the second one was not saved
