@@ -287,3 +287,27 @@ def test_resume_may_change_the_run_only_settings_and_nothing_else(image_encoder,
     assert saved["save_episodes"] is False and saved["steps"] == 190
     assert read_checkpoint(run / "checkpoint.pt")["episode"] == 2
     assert sorted(f.name for f in (run / "episodes").iterdir()) == ["000000.h5"]  # the second one was not saved
+
+
+@pytest.mark.parametrize("fail_at", [0, 1])
+def test_a_robot_failure_names_what_is_kept(image_encoder, tmp_path, monkeypatch, fail_at):
+    real = trainer_mod.TaviTrainer.run_episode
+    calls = []
+
+    def failing(self, *a, **kw):
+        calls.append(1)
+        if len(calls) > fail_at:
+            raise RobotTimeout("robot at tcp://127.0.0.1:9: no reply to 'command' within 2 s")
+        return real(self, *a, **kw)
+
+    monkeypatch.setattr(trainer_mod.TaviTrainer, "run_episode", failing)
+    with pytest.raises(RobotStopped) as e:
+        train_tavi(_cfg(image_encoder), tmp_path / "run", progress=False, max_episodes=3)
+    msg = str(e.value)
+    assert msg.startswith("robot at tcp://127.0.0.1:9: no reply to 'command' within 2 s; training stopped in episode")
+    if fail_at:
+        assert "checkpointed after 1 complete episodes (95 env steps): continue with tavi train --out" in msg
+        assert read_checkpoint(tmp_path / "run" / "checkpoint.pt")["episode"] == 1
+    else:
+        assert "no episode of the run" in msg and "start it again with --overwrite" in msg
+        assert not (tmp_path / "run" / "checkpoint.pt").exists()

@@ -487,7 +487,8 @@ def make_env(task: str | Task, *, variation: str = "full", image_size: int = 84,
         if info.name.startswith("sim:") and info.name != f"sim:{name}":
             problem = f"serves {info.name}, not the task {name}"
         elif render_image and tuple(info.image_size) != (image_size, image_size):
-            problem = f"serves {info.image_size[0]}x{info.image_size[1]} images, the run needs {image_size}x{image_size}"
+            h, w = info.image_size
+            problem = f"serves {h}x{w} images, the run needs {image_size}x{image_size}"
         if problem:
             r.close()
             raise InputError(f"--robot {robot}: the robot {problem}")

@@ -387,9 +387,13 @@ class TaviTrainer:
                     ep = self.run_episode(train=True, video=video)
                 except RobotError as e:
                     self.env.close()
-                    raise RobotStopped(
-                        f"{e}; training stopped in episode {self.episode}, the run in {self.run_dir} is "
-                        f"checkpointed after {self.episode} complete episodes ({step0} env steps): continue with tavi train --out {self.run_dir} --resume") from e
+                    if (self.run_dir / CHECKPOINT).exists():
+                        then = (f"the run in {self.run_dir} is checkpointed after {self.episode} complete episodes "
+                                f"({step0} env steps): continue with tavi train --out {self.run_dir} --resume")
+                    else:
+                        then = (f"no episode of the run in {self.run_dir} was completed, so nothing is lost: start "
+                                "it again with --overwrite")
+                    raise RobotStopped(f"{e}; training stopped in episode {self.episode}, {then}") from e
                 frames = ep.pop("frames")
                 ep.pop("actions")
                 record = ep.pop("record")
