@@ -18,21 +18,12 @@ def _add_task(p: argparse.ArgumentParser) -> None:
 
 
 def cmd_demo(args) -> int:
-    from .data import record_demo, save_demo, write_video
-    from .envs import TaviEnv
-    from .io import check_output_dir, check_output_file
+    from .data.record import record_task_demos
 
-    out = check_output_dir(args.out, existing_ok=args.overwrite)  # --overwrite replaces the files, not the dir
-    for name in ("demo.h5",) + (("demo.mp4",) if args.video else ()):
-        check_output_file(out / name, overwrite=args.overwrite)
-    env = TaviEnv(args.task, image_size=args.image_size, render_mode="rgb_array" if args.video else None)
-    demo, frames = record_demo(env, seed=args.seed, video=args.video, progress=not args.no_progress)
-    path = save_demo(demo, out / "demo.h5")
-    summary = {"task": args.task, "path": str(path), "steps": len(demo), "success": demo.metadata["success"],
-               "placement": demo.metadata["placement"]}
-    if args.video:
-        summary["video"] = str(write_video(frames, out / "demo.mp4"))
-    env.close()
+    summary = record_task_demos(args.task, args.out, extra=args.extra, seed=args.seed, image_size=args.image_size,
+                                video=args.video, overwrite=args.overwrite, progress=not args.no_progress)
+    if not args.extra:
+        summary.pop("demos")
     print(json.dumps(summary, indent=None if args.json else 2))
     return 0
 
@@ -61,13 +52,12 @@ def cmd_eval(args) -> int:
                       render_mode="rgb_array" if args.video_dir else None)
         policy = PrivilegedExpertPolicy(env)
     elif args.policy == "openloop":
-        if args.demo:
-            from .data import load_demo
+        if args.demo:  # any demonstration source; its first demonstration's 10 Hz commands
+            from .data.training import DemoRequirements, base_actions, load_training_demos
+            from .tasks import make_task
 
-            demo = load_demo(args.demo)
-            if demo.task != args.task:
-                raise InputError(f"{args.demo}: a demonstration of {demo.task!r}, not of --task {args.task!r}")
-            actions = demo.actions
+            req = DemoRequirements.of_task(make_task(args.task), image_size=None)  # the replay sees no image
+            actions = base_actions(load_training_demos(args.demo, req)[0])
         else:
             actions = demo_actions(args.task, seed=args.seed)
         env = TaviEnv(args.task, variation=variation, render_image=False,
@@ -222,6 +212,9 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--seed", type=at.seed, default=0, help="episode seed (default: %(default)s)")
     d.add_argument("--image-size", type=at.camera_pixels, default=84,
                    help="camera image side, px (default: %(default)s)")
+    d.add_argument("--extra", type=at.count0, default=0,
+                   help="also record N demonstrations at training placements, extra_01.h5 ... (frames for the image "
+                        "encoder; tavi run records 19, 4 with --quick; default: %(default)s)")
     d.add_argument("--video", action=argparse.BooleanOptionalAction, default=True, help="also write demo.mp4")
     d.add_argument("--no-progress", action="store_true", help="no progress bar")
     d.add_argument("--json", action="store_true", help="print the summary on one line")
@@ -230,7 +223,9 @@ def build_parser() -> argparse.ArgumentParser:
     e = sub.add_parser("eval", help="evaluate a policy at the evaluation or random placements")
     _add_task(e)
     e.add_argument("--policy", required=True, help="openloop | expert | a training run directory")
-    e.add_argument("--demo", help="demo.h5 to replay (openloop; default: record the nominal expert demo)")
+    e.add_argument("--demo", help="openloop: the demonstration to replay (a tavi-demo file or directory, a "
+                                  "tavi-aligned file, a LeRobot export: its first; default: record the nominal "
+                                  "expert demo)")
     e.add_argument("--placements", choices=("eval", "random"), default="eval",
                    help="the 10 fixed evaluation conditions, or --episodes random ones drawn with --seed")
     e.add_argument("--variation", choices=("full", "physics"),

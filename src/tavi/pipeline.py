@@ -29,10 +29,13 @@ def write_json(obj, path: str | os.PathLike) -> Path:
 
 @dataclass
 class RunConfig:
-    """``tavi run``: expert demo -> image encoder -> online training -> evaluation -> report, in ``out``.
+    """``tavi run``: demonstration -> image encoder -> online training -> evaluation -> report, in ``out``.
 
     Attributes:
         train: the training settings (``tavi run`` trains its own image encoder: no ``image_encoder``).
+            ``train.demo`` (``--demo PATH``): the demonstration(s) everything is learnt from
+            (:mod:`tavi.data.training`); without it the scripted expert's are recorded into ``out/demos`` (as
+            ``tavi demo --extra N`` records them) and used exactly like given ones.
         out: output directory.
         quick: tiny sizes (encoder and RL steps), to check that everything runs in about a minute; they are the
             defaults of the settings, so explicit settings still apply.
@@ -55,6 +58,10 @@ class RunConfig:
 #: What ``quick`` changes (the defaults of these settings): RL steps, DrQ-v2's warm-up and batch, no videos.
 QUICK_STEPS = 300
 QUICK_ENCODER = {"demos": 4, "steps": 30}
+#: Scripted demonstrations besides the expert's that ``tavi run`` records for the image encoder (without --demo).
+EXTRA_DEMOS = 19
+#: Where ``tavi run`` records its demonstrations (without --demo), inside ``out``.
+DEMO_DIR = "demos"
 
 
 def quick_train_config(base: TrainConfig | None = None) -> TrainConfig:
@@ -65,16 +72,22 @@ def quick_train_config(base: TrainConfig | None = None) -> TrainConfig:
 
 
 def run_main(config: RunConfig) -> dict:
-    """The whole method on one task: expert demo -> image encoder -> online training -> evaluation -> report.
+    """The whole method on one task: demonstration -> image encoder -> online training -> evaluation -> report.
 
-    Writes into ``config.out``: ``demo.h5``/``demo.mp4``, ``encoders/``, ``train/`` (the training run), ``eval/``
-    videos, ``results.json`` and ``report.html``. Every setting is checked before anything is written.
+    Every stage reads the demonstrations from files: ``config.train.demo``, or, without it, the scripted expert's
+    recorded into ``out/demos/`` first (``demo.h5``, ``demo.mp4``, ``extra_NN.h5``). Writes into ``config.out``:
+    ``encoders/``, ``train/`` (the training run), ``eval/`` videos, ``results.json`` and ``report.html``. Every
+    setting, and every given demonstration (:func:`tavi.data.training.check_demo_fits`), is checked before
+    anything is written.
     """
-    from .data import record_demo, save_demo, write_video
+    from .data import write_video
+    from .data.record import record_task_demos
+    from .data.training import DemoRequirements, base_actions, load_training_demos
     from .encoders.cli import train_command
     from .envs import TaviEnv
     from .evaluation import OpenLoopPolicy, evaluate
     from .evaluation.report import write_report
+    from .io import check_not_input
     from .learner.policy import load_policy
     from .learner.trainer import check_settings, train_tavi
 
@@ -89,7 +102,12 @@ def run_main(config: RunConfig) -> dict:
         raise InputError("tavi run trains its own image encoder: give no image_encoder (use tavi train for that)")
     if cfg.tactile_encoder and not Path(cfg.tactile_encoder).is_file():
         raise InputError(f"tactile_encoder: encoder file not found: {cfg.tactile_encoder}")
-    check_settings(cfg)
+    task_obj = check_settings(cfg)
+    req = DemoRequirements.of_task(task_obj, cfg.image_size)
+    demos = None
+    if cfg.demo:  # a given demonstration: read and checked before anything is written
+        check_not_input(out, [cfg.demo], "output directory")
+        demos = load_training_demos(cfg.demo, req)
     check_output_dir(out, overwrite=config.overwrite)
     if config.overwrite and out.is_dir() and any(out.iterdir()):
         if not (out / "results.json").exists() and not (out / "train").exists():
@@ -99,23 +117,25 @@ def run_main(config: RunConfig) -> dict:
         shutil.rmtree(out)
     out.mkdir(parents=True, exist_ok=True)
     task, seed = cfg.task, cfg.seed
-    env = TaviEnv(task, render_mode="rgb_array")
+    enc_kwargs = dict(QUICK_ENCODER) if config.quick else {}
+    extra = enc_kwargs.pop("demos", EXTRA_DEMOS)
 
-    # 1. the expert demonstration
-    demo, frames = record_demo(env, seed=seed, video=True)
-    save_demo(demo, out / "demo.h5")
-    write_video(frames, out / "demo.mp4")
-    log.info("recorded %s demonstration: %d steps, success=%s", task, len(demo), demo.metadata["success"])
+    # 1. the demonstrations: given, or the scripted expert's recorded into files, which are then the only source
+    demo_path = Path(cfg.demo) if cfg.demo else out / DEMO_DIR
+    if demos is None:
+        rec = record_task_demos(task, demo_path, extra=extra, seed=seed, image_size=cfg.image_size, video=True)
+        log.info("recorded %s demonstrations into %s: expert %d steps, success=%s", task, demo_path, rec["steps"],
+                 rec["success"])
+        demos = load_training_demos(demo_path, req)
 
-    # 2. the image encoder (TAVI loss) on the task's demonstrations
-    enc_kwargs = QUICK_ENCODER if config.quick else {}
+    # 2. the image encoder (TAVI loss) on the demonstrations' frames
     enc = train_command(task, "image", config.image_loss, out=out / "encoders" / f"image_{config.image_loss}.pt",
                         seed=seed, root=out / "encoders", progress=config.progress,
-                        weights=config.pretrained_weights, **enc_kwargs)
+                        weights=config.pretrained_weights, demo=demos, **enc_kwargs)
     t_enc = time.perf_counter() - t0
 
-    # 3. online residual RL with the OT reward
-    cfg = replace(cfg, image_encoder=str(enc["path"]))
+    # 3. online residual RL with the OT reward against the first demonstration
+    cfg = replace(cfg, image_encoder=str(enc["path"]), demo=str(demo_path))
     trainer = train_tavi(cfg, out / "train", progress=config.progress)
     t_train = time.perf_counter() - t0 - t_enc
 
@@ -125,10 +145,10 @@ def run_main(config: RunConfig) -> dict:
     tavi_res, eps = evaluate(eval_env, policy, placements="eval", seed=seed, video_episodes=2, final_frames=True)
     videos = [str(write_video(ep.frames, out / "eval" / f"tavi_{i:02d}.mp4")) for i, ep in enumerate(eps[:2])]
     fast = TaviEnv(trainer.task, render_image=False, render_mode="rgb_array")  # the base needs no image input
-    base_res, base_eps = evaluate(fast, OpenLoopPolicy(demo.actions), placements="eval", seed=seed,
-                                  final_frames=True)
+    base = base_actions(demos[0])
+    base_res, base_eps = evaluate(fast, OpenLoopPolicy(base), placements="eval", seed=seed, final_frames=True)
     final_frames = {"TAVI": [ep.frames[-1] for ep in eps], "open-loop base policy": [ep.frames[-1] for ep in base_eps]}
-    for e in (env, eval_env, fast):
+    for e in (eval_env, fast):
         e.close()
 
     wall = time.perf_counter() - t0
@@ -139,6 +159,9 @@ def run_main(config: RunConfig) -> dict:
         "successes": tavi_res.successes, "base_successes": base_res.successes, "episodes": tavi_res.episodes,
         "env_steps": trainer.global_step, "train_episodes": trainer.episode,
         "train_success_last20": float(np.mean([h["success"] for h in trainer.history[-20:]])),
+        "demo": os.path.relpath(demo_path, out) if demo_path.resolve().is_relative_to(out.resolve())
+        else str(demo_path.resolve()),
+        "demos": len(demos), "demo_steps": len(base),
         "encoder": os.path.relpath(enc["path"], out), "wall_s": round(wall, 1), "encoder_s": round(t_enc, 1),
         "train_s": round(t_train, 1), "train_config": trainer.config.to_dict(),
         "per_episode": {"tavi": tavi_res.per_episode, "openloop": base_res.per_episode},
@@ -151,7 +174,7 @@ def run_main(config: RunConfig) -> dict:
     report = {**results, "table": table, "nominal": [nominal.x, nominal.y, nominal.yaw],
               "per_episode": {"TAVI": tavi_res.per_episode, "open-loop base policy": base_res.per_episode}}
     write_report(out, report, trainer.history, trainer.examples, video=videos[0] if videos else None,
-                 final_frames=final_frames, expert_final=frames[-1] if frames else None)
+                 final_frames=final_frames, expert_final=np.asarray(demos[0].image[-1]))
     return results
 
 
@@ -168,11 +191,15 @@ def _run_offline(config: RunConfig) -> dict:
 
 
 def demo_actions(task: str, seed: int = 0) -> np.ndarray:
-    """Actions of the nominal expert demonstration, recorded on the fly (no images needed)."""
+    """(T, 23) the base actions of the scripted expert's nominal demonstration, recorded on the fly (no images
+    needed) and aligned exactly as a demonstration file is (:func:`tavi.data.training.base_actions`)."""
     from .data import record_demo
+    from .data.training import base_actions, demo_from_memory
     from .envs import TaviEnv
 
     env = TaviEnv(task, render_image=False)
-    demo, _ = record_demo(env, seed=seed)
-    env.close()
-    return demo.actions
+    try:
+        demo, _ = record_demo(env, seed=seed)
+    finally:
+        env.close()
+    return base_actions(demo_from_memory(demo))

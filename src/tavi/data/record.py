@@ -197,3 +197,48 @@ def record_demo(
     log.info("recorded %s: %d actions, %s samples in %.2f s", demo.task, len(actions),
              {k: len(s) for k, s in streams.items()}, time.perf_counter() - t_wall)
     return demo, ep.frames
+
+
+#: File names of :func:`record_task_demos`: the expert demonstration first in natural order, then the extras.
+EXPERT_FILE, EXTRA_FILE = "demo.h5", "extra_{:02d}.h5"
+
+
+def task_demo_placements(config, extra: int, seed: int) -> list[Placement]:
+    """The nominal placement, then ``extra`` placements drawn from the task's training distribution (generator
+    seeded ``seed + 7919``)."""
+    rng = np.random.default_rng(seed + 7919)
+    return [config.nominal] + [config.train_placements.sample(config.nominal, rng) for _ in range(extra)]
+
+
+def record_task_demos(task: str, out, extra: int = 0, seed: int = 0, image_size: int = 84, video: bool = True,
+                      overwrite: bool = False, progress: bool = False) -> dict:
+    """``tavi demo``: the scripted expert's demonstration at the task's nominal placement (``out/demo.h5``, and
+    ``out/demo.mp4`` with ``video``), plus ``extra`` demonstrations at placements of the training distribution
+    (``out/extra_01.h5`` ...; the image encoder trains on all of them). Episode ``i`` uses seed ``seed + i``; all
+    at the task's nominal physics. A non-empty ``out`` needs ``overwrite`` (which replaces these files, not the
+    directory). Returns a summary (paths, steps, success, placement)."""
+    from ..io import check_output_dir, check_output_file
+    from .demo import save_demo
+    from .video import write_video
+
+    out = check_output_dir(out, existing_ok=overwrite)
+    names = [EXPERT_FILE] + [EXTRA_FILE.format(i) for i in range(1, extra + 1)]
+    for name in names + (["demo.mp4"] if video else []):
+        check_output_file(out / name, overwrite=overwrite)
+    env = TaviEnv(task, image_size=image_size, render_mode="rgb_array" if video else None)
+    summary: dict = {"task": task, "dir": str(out), "demos": []}
+    try:
+        for i, (name, placement) in enumerate(zip(names, task_demo_placements(env.config, extra, seed))):
+            demo, frames = record_demo(env, placement=placement, seed=seed + i, video=video and i == 0,
+                                       progress=progress and i == 0)
+            path = save_demo(demo, out / name)
+            summary["demos"].append({"path": str(path), "steps": len(demo), "success": demo.metadata["success"],
+                                     "placement": demo.metadata["placement"]})
+            if i == 0:
+                summary.update(path=str(path), steps=len(demo), success=demo.metadata["success"],
+                               placement=demo.metadata["placement"])
+                if video:
+                    summary["video"] = str(write_video(frames, out / "demo.mp4"))
+    finally:
+        env.close()
+    return summary

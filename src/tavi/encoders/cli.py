@@ -67,8 +67,13 @@ def train_command(task: str, kind: str, loss: str, out: Path | None = None, demo
                   max_minutes: float | None = None, logdir: Path | None = None, tactile_repr: str = "image",
                   play_episodes: int = 40, play_steps: int = 42, weights: str | None = None,
                   augment: bool = False, root: Path = DEFAULT_ROOT, progress: bool = True,
-                  overwrite: bool = False) -> dict:
+                  overwrite: bool = False, demo=None) -> dict:
     """Train (or, for ``pretrained``, wrap) one encoder and save it; returns a summary dict.
+
+    ``demo``: where an image encoder's frames come from: a demonstration source (a path,
+    :func:`tavi.data.training.load_demos`) or a list of :class:`tavi.data.AlignedDemo` (its first stays in the
+    training split); None: the task's scripted demonstrations (the expert's and ``demos`` more), recorded once
+    and cached under ``root``.
 
     The outputs are checked first: an existing encoder file ``out`` needs ``overwrite``; ``logdir`` and the
     demo cache under ``root`` may exist (TensorBoard adds an event file; the cache is reused)."""
@@ -94,7 +99,12 @@ def train_command(task: str, kind: str, loss: str, out: Path | None = None, demo
         else:
             from .data import split_by_demo
 
-            all_demos = load_or_collect_demos(task, demos, seed, root / task / "cache", progress)
+            if demo is not None:
+                from .data import demo_arrays_of
+
+                all_demos = demo_arrays_of(demo)
+            else:
+                all_demos = load_or_collect_demos(task, demos, seed, root / task / "cache", progress)
             if drop_still:  # the paper's preprocessing (10 Hz, still transitions removed)
                 from .data import drop_still_frames
 
@@ -308,6 +318,8 @@ def add_encoder_commands(subparsers) -> None:
     t.add_argument("--loss", choices=LOSSES + ("pretrained",), default="tavi",
                    help="image: tavi|contrastive|joint|byol|bc|pretrained (needs --weights); tactile: byol")
     t.add_argument("--out", type=Path, help="encoder file (default ROOT/TASK/KIND_LOSS.pt)")
+    t.add_argument("--demo", help="image: train on these demonstrations' frames (a tavi-demo file or directory, a "
+                                  "tavi-aligned file, a LeRobot export; default: the task's scripted demos)")
     t.add_argument("--logdir", type=Path, help="TensorBoard directory, may exist (default: tb/NAME beside --out, else "
                                                  "ROOT/TASK/tb/NAME)")
     t.add_argument("--batch-size", type=at.int_at_least(2), default=64, help="default %(default)s")

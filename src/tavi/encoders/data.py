@@ -79,6 +79,32 @@ def demo_from_episode(ep) -> DemoArrays:
     )
 
 
+def demo_arrays_of(source) -> list[DemoArrays]:
+    """The encoder's arrays of demonstrations: ``source`` is a demonstration path
+    (:func:`tavi.data.training.load_demos`) or a list of :class:`tavi.data.AlignedDemo`. All must share one image
+    size (:class:`tavi.io.InputError` otherwise)."""
+    import os
+
+    from ..data.training import load_demos
+    from ..io import InputError
+
+    aligned = load_demos(source) if isinstance(source, (str, os.PathLike)) else list(source)
+    sizes = {tuple(d.image.shape[1:]) for d in aligned}
+    if len(sizes) > 1:
+        raise InputError(f"{source if isinstance(source, (str, os.PathLike)) else 'demo'}: demonstrations with "
+                         f"different image sizes {sorted(sizes)}; the encoder needs one")
+    out = []
+    for d in aligned:
+        if len(d) < 2:
+            raise InputError(f"{d.metadata.get('read_from', d.name)}: {len(d)} aligned step(s), a demonstration "
+                             "needs at least 2")
+        success = bool(d.metadata.get("demo", {}).get("success", True))
+        out.append(DemoArrays(np.asarray(d.image), np.asarray(d.hand_joints, np.float32),
+                              np.asarray(d.arm_pose, np.float32), np.asarray(d.action, np.float32),
+                              np.asarray(d.tactile, np.float32), success))
+    return out
+
+
 def collect_task_demos(task: str, n_extra: int = 19, seed: int = 0, image_size: int = 84,
                        progress: bool = True) -> list[DemoArrays]:
     """The task's expert demonstration (nominal placement, ``seed``) plus ``n_extra`` scripted demonstrations at

@@ -62,6 +62,11 @@ class TrainConfig:
         residual_dims: action dims the residual may change (None: the task's offset mask).
         arm_offset_window: arm offsets on every step (``episode``) or through the demo's reach and grasp (``reach``).
         torch_threads: intra-op threads (0: torch's default).
+        demo: the demonstration(s) (:mod:`tavi.data.training`: a tavi-demo file, a directory of them, a
+            tavi-aligned file or a LeRobot v3 dataset directory); the first is the one the base policy replays, the
+            OT reward matches and the normalisation statistics come from. None: the scripted expert's, recorded at
+            the start of the run and saved as the run's ``demo.h5``. Relative paths: to the run directory once
+            saved (:func:`tavi.data.training.config_path`).
     """
 
     task: str = DEFAULT_TASK
@@ -83,6 +88,7 @@ class TrainConfig:
     residual_dims: tuple[int, ...] | None = None
     arm_offset_window: Literal["episode", "reach"] = "reach"
     torch_threads: int = 1
+    demo: str | None = None
     drqv2: DrQv2Config = field(default_factory=DrQv2Config)
     held_offset: HeldOffsetConfig = field(default_factory=HeldOffsetConfig)
 
@@ -158,6 +164,8 @@ class TrainConfig:
             p = getattr(self, name)
             if p and not resolve(p, base).is_file():
                 raise ValueError(f"{name}: encoder file not found: {resolve(p, base)}")
+        if self.demo and not resolve(self.demo, base).exists():
+            raise ValueError(f"demo: no such demonstration file or directory: {resolve(self.demo, base)}")
 
     def to_dict(self) -> dict:
         d = asdict(self)

@@ -32,7 +32,7 @@ import torch
 
 from ..envs import TaviEnv
 from ..envs.dexterous_env import _action_bounds
-from ..envs.rollout import ExpertPolicy, run_episode
+from ..data.training import base_actions, config_path, observations
 from ..io import InputError, atomic_file
 from ..reward import RewardConfig
 from ..reward.ot import ot_rewards
@@ -46,6 +46,7 @@ from .residual import ACTION_DIM, ARM_DIMS, compose_action, demo_reach_window, e
 log = logging.getLogger(__name__)
 
 CHECKPOINT = "checkpoint.pt"
+DEMO_FILE = "demo.h5"
 POLICY = "policy.pt"
 POLICY_FORMAT, POLICY_VERSION = "tavi-policy", 1
 
@@ -124,11 +125,11 @@ class TaviTrainer:
         tactile_enc = _load_encoder(resolve(c.tactile_encoder, self.run_dir) if c.tactile_encoder else None)
         self.features = FeatureExtractor(image_enc, tactile_enc, c.inputs)
 
-        # The expert demonstration: the scripted expert at the nominal placement, recorded at 10 Hz.
-        demo = run_episode(self.env, ExpertPolicy(self.task), placement=self.task.config.nominal, seed=c.seed,
-                           record=True)
-        self.demo_actions = np.asarray(demo.actions)
-        obs = demo.observations
+        # The expert demonstration, from config.demo (its first demonstration), 10 Hz aligned: the base actions,
+        # the reward's expert frames and the normalisation statistics all come from it.
+        demo = self._expert_demo()
+        self.demo_actions = base_actions(demo)
+        obs = observations(demo)
         self.arm_weight = demo_reach_window(self.demo_actions, obs) if c.arm_offset_window == "reach" \
             else np.ones(len(self.demo_actions))
         self.expert_image_feats = self.features.image_features(np.stack([o["image"] for o in obs])) \
@@ -150,6 +151,28 @@ class TaviTrainer:
         self._start_feats = None
         self.examples: dict[str, dict] = {}
         self._writer = None
+
+    def _expert_demo(self):
+        """The first demonstration of ``config.demo``, checked against the task; without ``config.demo``, the
+        scripted expert's, recorded now exactly as ``tavi demo`` records it (kept in ``recorded_demo``, which
+        :func:`train_tavi` saves as the run's ``demo.h5``)."""
+        from ..data.training import DemoRequirements, check_demo_fits, demo_from_memory, load_training_demos
+
+        c = self.config
+        req = DemoRequirements.of_task(self.task, c.image_size)
+        self.recorded_demo = None
+        if c.demo:
+            return load_training_demos(resolve(c.demo, self.run_dir), req)[0]
+        from ..data.record import record_demo
+
+        env = TaviEnv(self.task, image_size=c.image_size)
+        try:
+            self.recorded_demo, _ = record_demo(env, seed=c.seed)
+        finally:
+            env.close()
+        demo = demo_from_memory(self.recorded_demo)
+        check_demo_fits(demo, req)
+        return demo
 
     # -------------------------------------------------------------------------------------------- features
     def base_action(self, t: int) -> np.ndarray:
@@ -412,10 +435,21 @@ def train_tavi(config: TrainConfig | None, run_dir: str | os.PathLike, resume: b
             raise InputError(f"{run_dir}: not a training run directory; --overwrite replaces only a run")
         for name in ("image_encoder", "tactile_encoder"):  # portable: relative to the run directory
             setattr(config, name, relative_to_run(getattr(config, name), run_dir))
+        if config.demo:
+            if overwrite:  # replacing the run must not delete its input
+                from ..io import check_not_input
+
+                check_not_input(run_dir, [config.demo], "run directory")
+            config.demo = config_path(config.demo, run_dir)
         trainer = TaviTrainer(config, run_dir)  # writes nothing: a bad setting leaves the old run in place
         if overwrite and run_dir.exists():
             shutil.rmtree(run_dir)
         run_dir.mkdir(parents=True, exist_ok=True)
+        if trainer.recorded_demo is not None:  # the run's own demonstration: from now on the file is the source
+            from ..data.demo import save_demo
+
+            save_demo(trainer.recorded_demo, run_dir / DEMO_FILE)
+            config.demo = DEMO_FILE
     with atomic_file(run_dir / CONFIG_FILE) as tmp:
         tmp.write_text(json.dumps(config.to_dict(), indent=2) + "\n")
     trainer.train(progress=progress, max_episodes=max_episodes)
