@@ -116,6 +116,10 @@ class TaviTrainer:
         self.run_dir = Path(run_dir)
         c.check_files(self.run_dir)
         self.task = check_settings(c)
+        # The expert demonstration, from config.demo (its first demonstration), 10 Hz aligned and checked against
+        # the task before anything else: the base actions, the reward's expert frames and the normalisation
+        # statistics all come from it.
+        demo = self._expert_demo()
         self.env = TaviEnv(self.task, image_size=c.image_size, render_mode="rgb_array")
         self.low, self.high = _action_bounds()
         self.mask = offset_mask(c, self.task)
@@ -125,9 +129,6 @@ class TaviTrainer:
         tactile_enc = _load_encoder(resolve(c.tactile_encoder, self.run_dir) if c.tactile_encoder else None)
         self.features = FeatureExtractor(image_enc, tactile_enc, c.inputs)
 
-        # The expert demonstration, from config.demo (its first demonstration), 10 Hz aligned: the base actions,
-        # the reward's expert frames and the normalisation statistics all come from it.
-        demo = self._expert_demo()
         self.demo_actions = base_actions(demo)
         obs = observations(demo)
         self.arm_weight = demo_reach_window(self.demo_actions, obs) if c.arm_offset_window == "reach" \
