@@ -12,7 +12,7 @@ from tavi.baselines import load_policy
 from tavi.baselines.bet import BeTConfig, BeTPolicy, fit_bet, fit_bet_arrays, focal_loss, window_indices
 from tavi.baselines.features import ObservationFeatures, pad_force_sums
 from tavi.baselines.tdex import TDexConfig, TDexPolicy, fit_tdex, normalised_distances
-from tavi.encoders.data import DemoArrays
+from tavi.data.preprocess import AlignedDemo
 from tavi.io import InputError
 
 
@@ -70,23 +70,23 @@ class _MeanColour:
         return np.asarray(x, np.float32).mean(axis=(1, 2))
 
 
-def _demo(T: int, colour: float, action0: float, size: int = 16, seed: int = 0) -> DemoArrays:
+def _demo(T: int, colour: float, action0: float, size: int = 16, seed: int = 0) -> AlignedDemo:
     rng = np.random.default_rng(seed)
     actions = np.zeros((T, 23), np.float32)
     actions[:, 0] = action0 + np.arange(T)
     actions[:, 16:] = [0.06, 0.0, 0.3, 1, 0, 0, 0]  # a valid palm target (the env refuses a zero quaternion)
     img = np.full((T, size, size, 3), colour, np.uint8)
     img[:, 0, 0, 0] = np.arange(T) * 3  # frames within a demo differ a little
-    return DemoArrays(img, rng.normal(0, 0.01, (T, 16)).astype(np.float32),
-                      np.tile(np.array([0, 0, 0.3, 1, 0, 0, 0], np.float32), (T, 1)), actions,
-                      np.zeros((T, 15, 4, 4, 3), np.float32))
+    return AlignedDemo.from_arrays(img, rng.normal(0, 0.01, (T, 16)).astype(np.float32),
+                                   np.tile(np.array([0, 0, 0.3, 1, 0, 0, 0], np.float32), (T, 1)), actions,
+                                   np.zeros((T, 15, 4, 4, 3), np.float32))
 
 
 def test_fit_tdex_uses_the_demo_frame_actions():
     demos = [_demo(6, 40, 0.0), _demo(6, 200, 100.0)]
     pol = fit_tdex(demos, _MeanColour(), None, TDexConfig(k=20, modalities=("image",)))
     assert len(pol) == 12
-    obs = {"image": demos[1].images[2], "tactile": demos[1].tactile[2], "hand_joints": demos[1].hand_joints[2],
+    obs = {"image": demos[1].image[2], "tactile": demos[1].tactile[2], "hand_joints": demos[1].hand_joints[2],
            "arm_pose": demos[1].arm_pose[2]}
     a = pol.act(obs, 0)
     assert a.shape == (23,) and a[0] == 102.0  # the action sent after the nearest frame (demo 1, frame 2)
@@ -101,7 +101,7 @@ def test_tdex_save_load_round_trip(tmp_path, image_encoder):
     demos = []
     for i in range(2):
         d = _demo(5, 50 + 80 * i, 10.0 * i, size=84)
-        d.images[:] = rng.integers(0, 255, d.images.shape, dtype=np.uint8)
+        d.image[:] = rng.integers(0, 255, d.image.shape, dtype=np.uint8)
         d.tactile[:] = rng.normal(size=d.tactile.shape)
         demos.append(d)
     pol = fit_tdex(demos, enc, None, TDexConfig(k=2, weights={"image": 1.0, "tactile": 0.5}))
@@ -110,7 +110,7 @@ def test_tdex_save_load_round_trip(tmp_path, image_encoder):
         pol.save(tmp_path / "tdex")
     back = load_policy(tmp_path / "tdex")
     assert isinstance(back, TDexPolicy) and back.config == pol.config
-    obs = {"image": demos[1].images[3], "tactile": demos[1].tactile[3]}
+    obs = {"image": demos[1].image[3], "tactile": demos[1].tactile[3]}
     for step in range(4):
         np.testing.assert_array_equal(back.act(obs, step), pol.act(obs, step))
 
@@ -222,9 +222,9 @@ def test_fit_bet_on_demos_save_load(tmp_path, image_encoder):
     rng = np.random.default_rng(2)
     demos = [_demo(12, 60, 0.0, size=84, seed=1), _demo(12, 160, 5.0, size=84, seed=2)]
     for d in demos:
-        d.images[:] = rng.integers(0, 255, d.images.shape, dtype=np.uint8)
+        d.image[:] = rng.integers(0, 255, d.image.shape, dtype=np.uint8)
     pol, _ = fit_bet(demos, enc, None, BeTConfig(**{**SMALL, "window": 3, "steps": 20}), device="cpu")
-    obs = {"image": demos[0].images[0], "tactile": demos[0].tactile[0], "hand_joints": demos[0].hand_joints[0],
+    obs = {"image": demos[0].image[0], "tactile": demos[0].tactile[0], "hand_joints": demos[0].hand_joints[0],
            "arm_pose": demos[0].arm_pose[0]}
     pol.save(tmp_path / "bet")
     back = load_policy(tmp_path / "bet")
@@ -251,7 +251,7 @@ def test_run_baseline_bad_input(tmp_path):
     (tmp_path / "done" / "results.json").write_text("{}")
     with pytest.raises(InputError, match="finished"):
         run_baseline("bet", "peg_insertion", tmp_path / "done")
-    with pytest.raises(InputError, match="DemoArrays"):
+    with pytest.raises(InputError, match="AlignedDemo"):
         run_baseline("bet", "peg_insertion", tmp_path / "b", demos=[np.zeros(3)])
     assert not (tmp_path / "a").exists() and not (tmp_path / "b").exists()
 
@@ -278,7 +278,7 @@ def test_run_baseline_with_given_demos_trains_the_encoder_on_them(tmp_path):
     rng = np.random.default_rng(3)
     demos = [_demo(12, 40 + 60 * i, float(i), size=84, seed=i) for i in range(3)]
     for d in demos:
-        d.images[:] = rng.integers(0, 255, d.images.shape, dtype=np.uint8)
+        d.image[:] = rng.integers(0, 255, d.image.shape, dtype=np.uint8)
     res = run_baseline("tdex", "sponge_flipping", tmp_path / "run", quick=True, demos=demos, progress=False)
     assert res["demos"] == 3 and res["demo_frames"] == 36 and res["episodes"] == 10
     assert not (tmp_path / "run" / "encoders" / "sponge_flipping" / "cache").exists()  # no task demos were made

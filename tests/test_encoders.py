@@ -9,8 +9,8 @@ import pytest
 import torch
 from torch import nn
 
-from tavi.encoders.data import (DemoArrays, joint_change_target, split_by_demo, stack_demos,
-                                time_contrastive_pairs)
+from tavi.data.preprocess import AlignedDemo
+from tavi.encoders.data import joint_change_target, split_by_demo, stack_demos, time_contrastive_pairs
 from tavi.encoders.encoder import Encoder, EncoderFileError, load_encoder, pretrained_resnet18_encoder, save_encoder
 from tavi.encoders.losses import BYOL, info_nce
 from tavi.encoders.resnet import ResNet18, load_resnet18_weights
@@ -21,16 +21,16 @@ from tavi.encoders.train import TrainConfig, _ImageObjective, train_image_encode
 torch.set_num_threads(1)
 
 
-def _demo(T: int, size: int = 32, offset: float = 0.0, seed: int = 0) -> DemoArrays:
+def _demo(T: int, size: int = 32, offset: float = 0.0, seed: int = 0) -> AlignedDemo:
     """A synthetic demo whose images brighten with time and whose state moves linearly."""
     rng = np.random.default_rng(seed)
     t = np.arange(T, dtype=np.float32)[:, None]
     base = rng.integers(0, 60, (size, size, 3))
     imgs = np.clip(base[None] + (t[:, :, None, None] * 12).astype(int), 0, 255).astype(np.uint8)
-    return DemoArrays(images=imgs, hand_joints=(0.05 * t + offset) * np.ones((T, 16), np.float32),
-                      arm_pose=np.concatenate([0.01 * t * np.ones((T, 3)), np.ones((T, 1)), np.zeros((T, 3))],
-                                              1).astype(np.float32),
-                      actions=np.tile(np.linspace(0, 1, 23, dtype=np.float32), (T, 1)) * t / T)
+    return AlignedDemo.from_arrays(
+        image=imgs, hand_joints=(0.05 * t + offset) * np.ones((T, 16), np.float32),
+        arm_pose=np.concatenate([0.01 * t * np.ones((T, 3)), np.ones((T, 1)), np.zeros((T, 3))], 1).astype(np.float32),
+        action=np.tile(np.linspace(0, 1, 23, dtype=np.float32), (T, 1)) * t / T)
 
 
 # ---------------------------------------------------------------------------------------------------- losses
@@ -80,7 +80,7 @@ def test_positive_pairs_stay_inside_their_demo():
 
 def test_joint_change_target_is_state_difference_hand_then_arm():
     d = _demo(9)
-    s = d.states
+    s = d.state
     assert s.shape == (9, 23)
     np.testing.assert_allclose(s[:, :16], d.hand_joints)
     np.testing.assert_allclose(s[:, 16:], d.arm_pose)
@@ -131,7 +131,7 @@ def test_split_is_by_demo_and_keeps_the_expert_demo():
 def test_demo_arrays_validate_shapes():
     d = _demo(4)
     with pytest.raises(ValueError, match="hand_joints"):
-        DemoArrays(d.images, d.hand_joints[:3], d.arm_pose, d.actions)
+        AlignedDemo.from_arrays(d.image, d.hand_joints[:3], d.arm_pose, d.action)
 
 
 # ---------------------------------------------------------------------------------------------------- training
@@ -144,7 +144,7 @@ def test_training_reduces_the_loss(loss):
     last = np.mean([h["loss"] for h in hist["train"][-1:]])
     assert np.isfinite(last) and last < first
     assert enc.config["loss"] == loss and enc.config["train"]["steps"] == 25 and hist["val"]
-    assert enc.encode(demos[0].images).shape == (12, 16)
+    assert enc.encode(demos[0].image).shape == (12, 16)
 
 
 def test_training_is_reproducible_for_a_seed():
@@ -166,7 +166,7 @@ def test_training_is_reproducible_for_a_seed():
 # ---------------------------------------------------------------------------------------------------- save/load
 def test_image_encoder_round_trip(tmp_path):
     enc = Encoder({"modality": "image", "backbone": "small_cnn", "loss": "tavi", "image_size": 32, "out_dim": 16})
-    x = _demo(3).images
+    x = _demo(3).image
     path = save_encoder(enc, tmp_path / "e.pt")
     enc2 = load_encoder(path)
     np.testing.assert_allclose(enc2.encode(x), enc.encode(x), atol=1e-6)
@@ -335,7 +335,7 @@ def test_drop_still_frames_keeps_moving_frames_and_the_last():
     arm[:, :3] = 0.0
     arm[:, 0] = np.r_[np.arange(8) * 0.02, np.full(4, 7 * 0.02)]  # the palm moves 2 cm a step, then stands still
     hand = np.repeat(d.hand_joints[:1], T, axis=0)  # fingers never move
-    still = drop_still_frames(DemoArrays(d.images, hand, arm, d.actions, d.tactile, d.success))
+    still = drop_still_frames(AlignedDemo.from_arrays(d.image, hand, arm, d.action, d.tactile, d.success))
     assert len(still) == 9  # frames 0-7 moved 2 cm each; of the 4 still frames only the last is kept
-    np.testing.assert_array_equal(still.images[-1], d.images[-1])
+    np.testing.assert_array_equal(still.image[-1], d.image[-1])
     np.testing.assert_array_equal(still.arm_pose[:8], arm[:8])

@@ -325,7 +325,7 @@ def fit_bet(demos, image_encoder=None, tactile_encoder=None, config: BeTConfig |
     """Train BC-BeT on demonstrations with frozen encoders.
 
     Args:
-        demos: list of :class:`tavi.encoders.data.DemoArrays`.
+        demos: list of :class:`tavi.data.AlignedDemo`.
         image_encoder: frozen image encoder, needed for the ``image`` modality.
         tactile_encoder: frozen tactile encoder; None uses the per-pad force sums.
         config: :class:`BeTConfig` (default: the paper's sizes, image + tactile + proprio).
@@ -337,5 +337,5 @@ def fit_bet(demos, image_encoder=None, tactile_encoder=None, config: BeTConfig |
     features = ObservationFeatures(image_encoder, tactile_encoder, cfg.modalities)
     blocks = features.demo_blocks(demos)
     obs = np.concatenate([blocks[m] for m in cfg.modalities], axis=-1)
-    actions = np.concatenate([np.asarray(d.actions, np.float32) for d in demos])
+    actions = np.concatenate([np.asarray(d.action, np.float32) for d in demos])
     return fit_bet_arrays(obs, actions, [len(d) for d in demos], cfg, features, device, progress)

@@ -83,8 +83,8 @@ class ObservationFeatures:
         return out
 
     def demo_blocks(self, demos) -> dict[str, np.ndarray]:
-        """Blocks of every frame of a list of :class:`tavi.encoders.data.DemoArrays`, concatenated in order."""
-        parts = [self.blocks(d.images, d.tactile, d.hand_joints, d.arm_pose) for d in demos]
+        """Blocks of every frame of a list of :class:`tavi.data.AlignedDemo`, concatenated in order."""
+        parts = [self.blocks(d.image, d.tactile, d.hand_joints, d.arm_pose) for d in demos]
         return {k: np.concatenate([p[k] for p in parts]) for k in self.modalities}
 
     def obs_blocks(self, obs: dict) -> dict[str, np.ndarray]:

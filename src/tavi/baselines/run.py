@@ -49,15 +49,15 @@ def _config(cls, given, method: str, **overrides):
 
 
 def _check_demos(demos) -> list:
-    from ..encoders.data import DemoArrays
+    from ..data.preprocess import AlignedDemo
 
     demos = list(demos)
     if not demos:
-        raise InputError("demos: an empty list was given, expected DemoArrays demonstrations")
+        raise InputError("demos: an empty list was given, expected AlignedDemo demonstrations")
     for i, d in enumerate(demos):
-        if not isinstance(d, DemoArrays):
-            raise InputError(f"demos[{i}]: expected a tavi.encoders.data.DemoArrays, got {type(d).__name__}")
-    sizes = {d.images.shape[1:3] for d in demos}
+        if not isinstance(d, AlignedDemo):
+            raise InputError(f"demos[{i}]: expected a tavi.data.AlignedDemo, got {type(d).__name__}")
+    sizes = {d.image.shape[1:3] for d in demos}
     if len(sizes) != 1 or next(iter(sizes))[0] != next(iter(sizes))[1]:
         raise InputError(f"demos: all images must be square and of one size, got sizes {sorted(sizes)}")
     return demos
@@ -82,7 +82,7 @@ def _train_image_encoder_on(demos, path: Path, seed: int, quick: bool, task: str
     from ..encoders.encoder import save_encoder
     from ..encoders.train import TrainConfig, train_image_encoder
 
-    cfg = TrainConfig(loss="tavi", seed=seed, image_size=int(demos[0].images.shape[1]),
+    cfg = TrainConfig(loss="tavi", seed=seed, image_size=int(demos[0].image.shape[1]),
                       **({"steps": QUICK["encoder_steps"]} if quick else {}))
     train, val = split_by_demo([drop_still_frames(d) for d in demos], 0.1, seed)
     enc, _ = train_image_encoder(train, cfg, val, task=task, progress=progress)
@@ -102,7 +102,7 @@ def run_baseline(method: str, task: str, out: str | os.PathLike, seed: int = 0, 
         out: run directory (created; a finished run, i.e. an existing ``results.json``, needs ``overwrite``).
         seed: seeds the demos, the encoders, the baseline's training and sampling and the evaluation.
         quick: tiny sizes (5 demos, 30 encoder steps, 40 BeT steps): checks that everything runs (< 1 min).
-        demos: :class:`tavi.encoders.data.DemoArrays` to use instead of the task's scripted ones (the expert demo
+        demos: :class:`tavi.data.AlignedDemo` s to use instead of the task's scripted ones (the expert demo
             and ``n_demos`` more at training placements, made as the encoder training makes them).
         image_encoder: an image encoder file to use instead of training the TAVI encoder (e.g. the one of a
             ``tavi run`` or of the other baseline on the same task and seed).
@@ -163,7 +163,7 @@ def run_baseline(method: str, task: str, out: str | os.PathLike, seed: int = 0, 
         from ..encoders.cli import load_or_collect_demos
 
         demos = load_or_collect_demos(task, n_extra, seed, root / task / "cache", progress)
-    image_size = int(demos[0].images.shape[1])
+    image_size = int(demos[0].image.shape[1])
 
     # ---- 2. the encoders (the image encoder as `tavi run` trains it)
     t_enc = time.perf_counter()

@@ -7,7 +7,7 @@ The database is every 10 Hz frame of the task's demonstrations. For a query obse
    summed over modalities;
 3. the closest frame that was not chosen in the last ``k`` steps of the episode (a FIFO exclusion buffer; k = 20 in
    T-Dex) is the neighbour, and the policy executes the action the demonstrator sent after that frame
-   (``DemoArrays.actions[i]``, the target for frame i + 1: the reference's ``nn_id + 1``, whose "actions" are
+   (``AlignedDemo.action[i]``, the target for frame i + 1: the reference's ``nn_id + 1``, whose "actions" are
    recorded positions). No averaging over neighbours.
 
 The reference's real-robot detail of replacing the thumb's command by its current state is not reproduced.
@@ -170,7 +170,7 @@ def fit_tdex(demos, image_encoder=None, tactile_encoder=None, config: TDexConfig
     """Build the T-Dex database from demonstrations.
 
     Args:
-        demos: list of :class:`tavi.encoders.data.DemoArrays` (images, tactile, proprio and actions per frame).
+        demos: list of :class:`tavi.data.AlignedDemo` (images, tactile, proprio and actions per frame).
         image_encoder: frozen image encoder (``encode(uint8 (N, H, W, 3)) -> (N, D)``), needed for ``image``.
         tactile_encoder: frozen tactile encoder; None uses the per-pad force sums.
         config: :class:`TDexConfig` (default: T-Dex's, image + tactile, k = 20).
@@ -179,6 +179,6 @@ def fit_tdex(demos, image_encoder=None, tactile_encoder=None, config: TDexConfig
     check_demos(demos, "tactile" in config.modalities)
     features = ObservationFeatures(image_encoder, tactile_encoder, config.modalities)
     database = features.demo_blocks(demos)
-    actions = np.concatenate([np.asarray(d.actions, np.float64) for d in demos])
+    actions = np.concatenate([np.asarray(d.action, np.float64) for d in demos])
     log.info("T-Dex database: %d frames of %d demos, modalities %s", len(actions), len(demos), config.modalities)
     return TDexPolicy(features, database, actions, config)

@@ -48,7 +48,7 @@ def bet_trace(run: Path, task: str, seed: int, n: int) -> dict:
     d = load_or_collect_demos(task, n - 1, seed, run / "encoders" / task / "cache", progress=False)[0]
     x = pol.obs_vector(pol.features.demo_blocks([d]))
     pol.reset(None)
-    err = np.abs(np.stack([pol.act_vector(v) for v in x]) - d.actions)
+    err = np.abs(np.stack([pol.act_vector(v) for v in x]) - d.action)
     out = {"teacher_forced_joint_err_mean_rad": round(float(err[:, :16].mean()), 4),
            "teacher_forced_steps_joint_err_over_0.1_rad": round(float(np.mean(err[:, :16].max(1) > 0.1)), 3),
            "teacher_forced_palm_err_mean_m": round(float(err[:, 16:19].mean()), 4)}
@@ -59,10 +59,10 @@ def bet_trace(run: Path, task: str, seed: int, n: int) -> dict:
         out[f"nominal_successes_of_3_temperature_{temp}"] = int(sum(ok))
     ep = run_episode(env, pol, placement=env.config.nominal, seed=0, record=True)
     A = np.asarray(ep.actions)
-    out["closed_loop_joint_err_rad_every_5"] = np.round(np.abs(A[:, :16] - d.actions[:len(A), :16]).max(1)[::5],
+    out["closed_loop_joint_err_rad_every_5"] = np.round(np.abs(A[:, :16] - d.action[:len(A), :16]).max(1)[::5],
                                                          2).tolist()
     out["closed_loop_palm_err_mm_every_5"] = np.round(
-        1000 * np.linalg.norm(A[:, 16:19] - d.actions[:len(A), 16:19], axis=1)[::5], 1).tolist()
+        1000 * np.linalg.norm(A[:, 16:19] - d.action[:len(A), 16:19], axis=1)[::5], 1).tolist()
     env.close()
     return out
 
@@ -112,7 +112,7 @@ def main(argv=None) -> int:
         out["chance_level"] = round(1 / len(lengths), 3)
     env.close()
     fast = TaviEnv(task, render_image=False)  # demos[0] is the expert demo (nominal placement)
-    base, _ = evaluate(fast, OpenLoopPolicy(demos[0].actions), placements="eval", seed=seed)
+    base, _ = evaluate(fast, OpenLoopPolicy(demos[0].action), placements="eval", seed=seed)
     fast.close()
     out["openloop_eval_successes"] = base.successes
     print(json.dumps(out) if a.json else json.dumps(out, indent=2))

@@ -89,7 +89,9 @@ class PreprocessConfig:
 
 @dataclass
 class AlignedDemo:
-    """Aligned tuples of one demonstration; K = kept steps. Arrays are float32 unless stated."""
+    """Aligned tuples of one demonstration; K = kept steps (every 10 Hz step when nothing is dropped, as for
+    training: :mod:`tavi.data.training`). Arrays are float32 unless stated. The one 10 Hz demonstration type:
+    preprocessing, training, the encoders, the baselines and the LeRobot export all use it."""
 
     name: str
     task: str
@@ -101,7 +103,7 @@ class AlignedDemo:
     hand_joints: np.ndarray  #: (K, 16) rad
     arm_pose: np.ndarray  #: (K, 7) m + quaternion (w, x, y, z)
     fingertips: np.ndarray  #: (K, 4, 3) m, palm frame (index, middle, ring, thumb)
-    tactile: np.ndarray  #: (K, 15, 4, 4, 3) in ``tactile_units``
+    tactile: np.ndarray | None  #: (K, 15, 4, 4, 3) in ``tactile_units`` (None only for arrays made without touch)
     image: np.ndarray  #: (K, H, W, 3) uint8
     action: np.ndarray  #: (K, 23) targets for the control period starting at each kept time
     indices: dict[str, np.ndarray] = field(default_factory=dict)  #: stream -> (K,) int64 rows taken
@@ -115,6 +117,51 @@ class AlignedDemo:
     def state(self) -> np.ndarray:
         """(K, 23) ``s_t`` = hand joints ⊕ arm pose."""
         return np.concatenate([self.hand_joints, self.arm_pose], axis=1).astype(np.float32)
+
+    @property
+    def success(self) -> bool:
+        """Whether the demonstration achieved the task, as its recording says (``metadata["demo"]["success"]``;
+        True when it does not say, as for a real demonstration)."""
+        return bool(self.metadata.get("demo", {}).get("success", True))
+
+    @classmethod
+    def from_arrays(cls, image: np.ndarray, hand_joints: np.ndarray, arm_pose: np.ndarray, action: np.ndarray,
+                    tactile: np.ndarray | None = None, success: bool = True, name: str = "demo", task: str = "",
+                    rate_hz: float = 10.0) -> "AlignedDemo":
+        """A demonstration from per-step arrays at ``rate_hz`` (every grid step kept): ``image`` (K, H, W, 3)
+        uint8, ``hand_joints`` (K, 16) rad, ``arm_pose`` (K, 7), ``action`` (K, 23) (``action[t]`` the command
+        sent after frame t), ``tactile`` (K, 15, 4, 4, 3) N or None. Fingertips come from forward kinematics.
+        Shapes are checked (``ValueError``); K >= 2."""
+        image = np.asarray(image)
+        k = len(image)
+        if image.ndim != 4 or image.shape[-1] != 3 or image.dtype != np.uint8:
+            raise ValueError(f"image must be (K, H, W, 3) uint8, got {image.shape} {image.dtype}")
+        arrays = {"hand_joints": (hand_joints, 16), "arm_pose": (arm_pose, 7), "action": (action, 23)}
+        for key, (a, dim) in arrays.items():
+            if np.shape(a) != (k, dim):
+                raise ValueError(f"{key} must have shape ({k}, {dim}), got {np.shape(a)}")
+        if tactile is not None and np.shape(tactile) != (k, 15, 4, 4, 3):
+            raise ValueError(f"tactile must have shape ({k}, 15, 4, 4, 3), got {np.shape(tactile)}")
+        if k < 2:
+            raise ValueError(f"a demonstration needs at least 2 steps, got {k}")
+        joints = np.asarray(hand_joints, np.float32)
+        return cls(name=name, task=task, source="", robot="", tactile_units="N" if tactile is not None else "",
+                   timestamps=np.arange(k) / rate_hz, grid_index=np.arange(k, dtype=np.int64), hand_joints=joints,
+                   arm_pose=np.asarray(arm_pose, np.float32),
+                   fingertips=fingertip_positions(joints).astype(np.float32),
+                   tactile=None if tactile is None else np.asarray(tactile, np.float32), image=image,
+                   action=np.asarray(action, np.float32), grid_length=k, metadata={"demo": {"success": bool(success)}})
+
+    def select(self, rows: np.ndarray) -> "AlignedDemo":
+        """The demonstration with only ``rows`` (sorted step indices) kept, e.g. after dropping still steps."""
+        from dataclasses import replace
+
+        rows = np.asarray(rows, dtype=np.int64)
+        per_step = {k: getattr(self, k)[rows] for k in ("timestamps", "grid_index", "hand_joints", "arm_pose",
+                                                         "fingertips", "image", "action")}
+        return replace(self, tactile=None if self.tactile is None else self.tactile[rows],
+                       indices={k: v[rows] for k, v in self.indices.items()}, metadata=dict(self.metadata),
+                       **per_step)
 
 
 # ----------------------------------------------------------------------------------------------- sample choice

@@ -8,7 +8,7 @@ from __future__ import annotations
 import importlib
 
 _EXPORTS = {
-    "DemoArrays": "data", "collect_task_demos": "data", "split_by_demo": "data", "time_contrastive_pairs": "data",
+    "encoder_demos": "data", "collect_task_demos": "data", "split_by_demo": "data", "time_contrastive_pairs": "data",
     "joint_change_target": "data",
     "Encoder": "encoder", "EncoderFileError": "encoder", "load_encoder": "encoder", "save_encoder": "encoder",
     "pretrained_resnet18_encoder": "encoder",

@@ -37,11 +37,12 @@ def demo_cache_path(task: str, n_extra: int, seed: int, cache_dir: Path) -> Path
 
 def load_or_collect_demos(task: str, n_extra: int, seed: int, cache_dir: Path, progress: bool = True):
     """Task demos (expert + ``n_extra``), cached as :func:`demo_cache_path`."""
-    from .data import DemoArrays, collect_task_demos
-
+    from ..data.preprocess import AlignedDemo
     from ..io import atomic_file
+    from .data import collect_task_demos
 
-    keys = ("images", "hand_joints", "arm_pose", "actions", "tactile")
+    keys = ("images", "hand_joints", "arm_pose", "actions", "tactile")  # the cache's arrays
+    attrs = ("image", "hand_joints", "arm_pose", "action", "tactile")  # AlignedDemo's
     path = demo_cache_path(task, n_extra, seed, cache_dir)
     if path.is_file():
         try:
@@ -49,14 +50,14 @@ def load_or_collect_demos(task: str, n_extra: int, seed: int, cache_dir: Path, p
                 lengths = z["lengths"]
                 cuts = np.cumsum(lengths)[:-1]
                 parts = {k: np.split(z[k], cuts) for k in keys}
-                return [DemoArrays(*(parts[k][i] for k in keys), success=bool(z["success"][i]))
-                        for i in range(len(lengths))]
+                return [AlignedDemo.from_arrays(*(parts[k][i] for k in keys), success=bool(z["success"][i]),
+                                                name=f"demo_{i:02d}", task=task) for i in range(len(lengths))]
         except (OSError, ValueError, KeyError, EOFError) as e:
             log.warning("%s: unreadable demo cache (%s), collecting the demos again", path, type(e).__name__)
     demos = collect_task_demos(task, n_extra=n_extra, seed=seed, progress=progress)
     with atomic_file(path) as tmp, open(tmp, "wb") as fh:  # a killed run leaves no half-written cache
         np.savez(fh, lengths=np.array([len(d) for d in demos]), success=np.array([d.success for d in demos]),
-                 **{k: np.concatenate([getattr(d, k) for d in demos]) for k in keys})
+                 **{k: np.concatenate([getattr(d, a) for d in demos]) for k, a in zip(keys, attrs)})
     return demos
 
 
@@ -100,9 +101,9 @@ def train_command(task: str, kind: str, loss: str, out: Path | None = None, demo
             from .data import split_by_demo
 
             if demo is not None:
-                from .data import demo_arrays_of
+                from .data import encoder_demos
 
-                all_demos = demo_arrays_of(demo)
+                all_demos = encoder_demos(demo)
             else:
                 all_demos = load_or_collect_demos(task, demos, seed, root / task / "cache", progress)
             if drop_still:  # the paper's preprocessing (10 Hz, still transitions removed)

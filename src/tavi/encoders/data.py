@@ -1,17 +1,19 @@
 """Task data for the image encoders: per-demonstration arrays and time-contrastive pairs.
 
-A dataset is a list of :class:`DemoArrays`, one per demonstration, so it can be fed from scripted rollouts
-(:func:`collect_task_demos`) or, later, from preprocessed recorded demonstrations. Frames are at the 10 Hz control
-rate. Pairs ``(t, t+k)`` never cross a demonstration boundary: the positive is clamped to the demo's last frame.
+A dataset is a list of :class:`tavi.data.AlignedDemo` (10 Hz, one per demonstration), read from demonstration
+files (:func:`encoder_demos`, what ``tavi run`` uses) or from scripted rollouts (:func:`collect_task_demos`). Pairs
+``(t, t+k)`` never cross a demonstration boundary: the positive is clamped to the demo's last frame.
 """
 
 from __future__ import annotations
 
 import logging
-from dataclasses import dataclass
+import os
 
 import numpy as np
 from tqdm import tqdm
+
+from ..data.preprocess import AlignedDemo
 
 log = logging.getLogger(__name__)
 
@@ -19,72 +21,24 @@ log = logging.getLogger(__name__)
 STATE_DIM = 23
 
 
-@dataclass
-class DemoArrays:
-    """One demonstration as aligned arrays of T frames.
-
-    Attributes:
-        images: (T, H, W, 3) uint8 camera frames.
-        hand_joints: (T, 16) float32 measured joint angles, rad.
-        arm_pose: (T, 7) float32 palm position (m) and unit quaternion (w, x, y, z).
-        actions: (T, 23) float32 commanded targets; ``actions[t]`` is the command sent after seeing frame t (the
-            last frame, which has no command of its own, repeats the last command).
-        tactile: (T, 15, 4, 4, 3) float32 taxel forces in newtons, or None.
-        success: whether the demonstration achieved the task.
-    """
-
-    images: np.ndarray
-    hand_joints: np.ndarray
-    arm_pose: np.ndarray
-    actions: np.ndarray
-    tactile: np.ndarray | None = None
-    success: bool = True
-
-    def __post_init__(self):
-        T = len(self.images)
-        if self.images.ndim != 4 or self.images.shape[-1] != 3 or self.images.dtype != np.uint8:
-            raise ValueError(f"images must be (T, H, W, 3) uint8, got {self.images.shape} {self.images.dtype}")
-        for name, dim in (("hand_joints", 16), ("arm_pose", 7), ("actions", 23)):
-            a = getattr(self, name)
-            if a.shape != (T, dim):
-                raise ValueError(f"{name} must have shape ({T}, {dim}), got {a.shape}")
-        if self.tactile is not None and self.tactile.shape != (T, 15, 4, 4, 3):
-            raise ValueError(f"tactile must have shape ({T}, 15, 4, 4, 3), got {self.tactile.shape}")
-        if T < 2:
-            raise ValueError(f"a demonstration needs at least 2 frames, got {T}")
-
-    def __len__(self) -> int:
-        return len(self.images)
-
-    @property
-    def states(self) -> np.ndarray:
-        """(T, 23) float32 robot state s_t = hand joints ⊕ arm pose."""
-        return np.concatenate([self.hand_joints, self.arm_pose], axis=1).astype(np.float32)
-
-
-def demo_from_episode(ep) -> DemoArrays:
-    """Convert a recorded :class:`tavi.evaluation.Episode` (T+1 observations, T actions) to :class:`DemoArrays`."""
+def demo_from_episode(ep, name: str = "demo", task: str = "") -> AlignedDemo:
+    """A recorded :class:`tavi.envs.rollout.Episode` (T+1 observations, T actions) as an :class:`AlignedDemo`;
+    the last frame, which has no command of its own, repeats the last command, as a demonstration file's last
+    aligned row does."""
     obs = ep.observations
     if not obs or len(ep.actions) != len(obs) - 1:
         raise ValueError("episode must be recorded (run_episode(..., record=True))")
     acts = np.asarray(ep.actions, dtype=np.float32)
     acts = np.concatenate([acts, acts[-1:]], axis=0)
-    return DemoArrays(
-        images=np.stack([o["image"] for o in obs]),
-        hand_joints=np.stack([o["hand_joints"] for o in obs]).astype(np.float32),
-        arm_pose=np.stack([o["arm_pose"] for o in obs]).astype(np.float32),
-        actions=acts,
-        tactile=np.stack([o["tactile"] for o in obs]).astype(np.float32),
-        success=bool(ep.success),
-    )
+    return AlignedDemo.from_arrays(
+        np.stack([o["image"] for o in obs]), np.stack([o["hand_joints"] for o in obs]).astype(np.float32),
+        np.stack([o["arm_pose"] for o in obs]).astype(np.float32), acts,
+        np.stack([o["tactile"] for o in obs]).astype(np.float32), success=bool(ep.success), name=name, task=task)
 
 
-def demo_arrays_of(source) -> list[DemoArrays]:
-    """The encoder's arrays of demonstrations: ``source`` is a demonstration path
-    (:func:`tavi.data.training.load_demos`) or a list of :class:`tavi.data.AlignedDemo`. All must share one image
-    size (:class:`tavi.io.InputError` otherwise)."""
-    import os
-
+def encoder_demos(source) -> list[AlignedDemo]:
+    """The encoder's demonstrations: ``source`` is a demonstration path (:func:`tavi.data.training.load_demos`)
+    or a list of :class:`AlignedDemo`. All must share one image size (:class:`tavi.io.InputError` otherwise)."""
     from ..data.training import load_demos
     from ..io import InputError
 
@@ -93,20 +47,15 @@ def demo_arrays_of(source) -> list[DemoArrays]:
     if len(sizes) > 1:
         raise InputError(f"{source if isinstance(source, (str, os.PathLike)) else 'demo'}: demonstrations with "
                          f"different image sizes {sorted(sizes)}; the encoder needs one")
-    out = []
     for d in aligned:
         if len(d) < 2:
             raise InputError(f"{d.metadata.get('read_from', d.name)}: {len(d)} aligned step(s), a demonstration "
                              "needs at least 2")
-        success = bool(d.metadata.get("demo", {}).get("success", True))
-        out.append(DemoArrays(np.asarray(d.image), np.asarray(d.hand_joints, np.float32),
-                              np.asarray(d.arm_pose, np.float32), np.asarray(d.action, np.float32),
-                              np.asarray(d.tactile, np.float32), success))
-    return out
+    return aligned
 
 
 def collect_task_demos(task: str, n_extra: int = 19, seed: int = 0, image_size: int = 84,
-                       progress: bool = True) -> list[DemoArrays]:
+                       progress: bool = True) -> list[AlignedDemo]:
     """The task's expert demonstration (nominal placement, ``seed``) plus ``n_extra`` scripted demonstrations at
     placements drawn from the task's training distribution (seeded by ``seed``)."""
     from ..envs import TaviEnv
@@ -120,14 +69,14 @@ def collect_task_demos(task: str, n_extra: int = 19, seed: int = 0, image_size: 
     demos = []
     for i, p in enumerate(tqdm(placements, desc=f"{task} demos", disable=not progress, leave=False)):
         ep = run_episode(env, policy, placement=p, seed=seed + i, record=True)
-        demos.append(demo_from_episode(ep))
+        demos.append(demo_from_episode(ep, name=f"demo_{i:02d}", task=task))
     env.close()
     log.info("collected %d demos of %s (%d frames, %d successes)", len(demos), task,
              sum(len(d) for d in demos), sum(d.success for d in demos))
     return demos
 
 
-def drop_still_frames(demo: DemoArrays) -> DemoArrays:
+def drop_still_frames(demo: AlignedDemo) -> AlignedDemo:
     """The paper's preprocessing rule for still transitions, applied to a 10 Hz demonstration: keep a frame only
     once the fingertips (palm frame) or the palm have moved 1 cm along their path since the last kept frame (the
     first and last frames are kept; :func:`tavi.data.preprocess.keep_mask`).
@@ -141,12 +90,11 @@ def drop_still_frames(demo: DemoArrays) -> DemoArrays:
     keep = np.flatnonzero(keep_mask(fingertip_positions(demo.hand_joints), demo.arm_pose[:, :3], PreprocessConfig()))
     if len(keep) < 2:
         keep = np.array([0, len(demo) - 1])
-    return DemoArrays(demo.images[keep], demo.hand_joints[keep], demo.arm_pose[keep], demo.actions[keep],
-                      None if demo.tactile is None else demo.tactile[keep], demo.success)
+    return demo.select(keep)
 
 
-def split_by_demo(demos: list[DemoArrays], val_fraction: float = 0.1,
-                  seed: int = 0) -> tuple[list[DemoArrays], list[DemoArrays]]:
+def split_by_demo(demos: list[AlignedDemo], val_fraction: float = 0.1,
+                  seed: int = 0) -> tuple[list[AlignedDemo], list[AlignedDemo]]:
     """Split demonstrations (never frames) into train and validation; demo 0 (the expert demo) stays in train.
 
     With fewer than 3 demos, or ``val_fraction`` 0, the validation list is empty.
@@ -185,11 +133,11 @@ def joint_change_target(states: np.ndarray, pairs: np.ndarray) -> np.ndarray:
     return (states[pairs[:, 1]] - states[pairs[:, 0]]).astype(np.float32)
 
 
-def stack_demos(demos: list[DemoArrays]) -> dict[str, np.ndarray]:
+def stack_demos(demos: list[AlignedDemo]) -> dict[str, np.ndarray]:
     """Concatenate demos frame-wise: images (N,H,W,3), states (N,23), actions (N,23), lengths (D,)."""
     return {
-        "images": np.concatenate([d.images for d in demos]),
-        "states": np.concatenate([d.states for d in demos]),
-        "actions": np.concatenate([d.actions for d in demos]).astype(np.float32),
+        "images": np.concatenate([d.image for d in demos]),
+        "states": np.concatenate([d.state for d in demos]),
+        "actions": np.concatenate([d.action for d in demos]).astype(np.float32),
         "lengths": np.array([len(d) for d in demos], dtype=np.int64),
     }

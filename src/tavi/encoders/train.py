@@ -24,7 +24,8 @@ from torch import nn
 from tqdm import tqdm
 
 from .augment import image_views, random_shift, tactile_views
-from .data import DemoArrays, joint_change_target, stack_demos, time_contrastive_pairs
+from ..data.preprocess import AlignedDemo
+from .data import joint_change_target, stack_demos, time_contrastive_pairs
 from .encoder import Encoder, default_device, scale_tactile
 from .losses import BYOL, JointChangeHead, info_nce, joint_change_loss
 from .nets import mlp
@@ -256,7 +257,7 @@ def _run(objective, train_f, val_f, cfg: TrainConfig, logger: ScalarLogger, prog
     return hist
 
 
-def train_image_encoder(train_demos: list[DemoArrays], cfg: TrainConfig, val_demos: list[DemoArrays] | None = None,
+def train_image_encoder(train_demos: list[AlignedDemo], cfg: TrainConfig, val_demos: list[AlignedDemo] | None = None,
                         task: str | None = None, logdir: str | Path | None = None,
                         progress: bool = True) -> tuple[Encoder, dict[str, Any]]:
     """Train an image encoder with ``cfg.loss`` on the task demonstrations (lists of per-demo arrays).
@@ -265,7 +266,7 @@ def train_image_encoder(train_demos: list[DemoArrays], cfg: TrainConfig, val_dem
     """
     if not train_demos:
         raise ValueError("no training demonstrations")
-    size = train_demos[0].images.shape[1]
+    size = train_demos[0].image.shape[1]
     if size != cfg.image_size:
         raise ValueError(f"demo images are {size}×{size}, config image_size is {cfg.image_size}")
     device = default_device()
