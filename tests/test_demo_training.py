@@ -233,3 +233,29 @@ def test_run_with_a_demo_recorded_by_tavi_demo_equals_the_default_run(tmp_path, 
     for f in ("demo.h5", "extra_04.h5"):
         with h5py.File(tmp_path / "default" / "demos" / f) as x, h5py.File(tmp_path / "d" / f) as y:
             assert np.array_equal(x["actions/data"][()], y["actions/data"][()])
+
+
+def test_a_raw_holodex_recording_is_refused_with_the_import_command(tmp_path):
+    from test_data_holodex import write_holodex
+
+    write_holodex(tmp_path / "rec" / "demonstration_1")
+    with pytest.raises(InputError, match="a Holo-Dex recording; import it first"):
+        load_demos(tmp_path / "rec")
+
+
+def test_encoder_training_takes_its_frames_from_demo_files(demo_file, tmp_path):
+    from tavi.encoders.cli import train_command
+
+    res = train_command(TASK, "image", "tavi", out=tmp_path / "enc.pt", steps=2, root=tmp_path / "root",
+                        progress=False, demo=str(demo_file), val_fraction=0.0)
+    assert res["train_demos"] == 1 and Path(res["path"]).is_file()
+    assert not (tmp_path / "root" / TASK / "cache").exists()  # no scripted rollouts were made
+    small = tmp_path / "small"
+    small.mkdir()
+    env = TaviEnv(TASK, image_size=32)
+    save_demo(record_demo(env, seed=0)[0], small / "b.h5")
+    env.close()
+    (small / "a.h5").write_bytes(demo_file.read_bytes())
+    with pytest.raises(InputError, match="different image sizes"):
+        train_command(TASK, "image", "tavi", out=tmp_path / "enc2.pt", steps=2, root=tmp_path / "root",
+                      progress=False, demo=str(small))

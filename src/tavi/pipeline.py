@@ -186,7 +186,13 @@ def _run_offline(config: RunConfig) -> dict:
     cfg = config.train
     if config.image_loss != "tavi":
         raise InputError(f"method {cfg.method} uses the TAVI image encoder (as in the paper); give no image_loss")
-    return run_baseline(cfg.method, cfg.task, config.out, seed=cfg.seed, quick=config.quick,
+    demos = None
+    if cfg.demo:  # the baseline is fitted on the given demonstrations (all of them)
+        from .data.training import DemoRequirements, load_training_demos
+        from .tasks import make_task
+
+        demos = load_training_demos(cfg.demo, DemoRequirements.of_task(make_task(cfg.task), cfg.image_size))
+    return run_baseline(cfg.method, cfg.task, config.out, seed=cfg.seed, quick=config.quick, demos=demos,
                         overwrite=config.overwrite, progress=config.progress)
 
 

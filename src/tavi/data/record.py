@@ -226,19 +226,15 @@ def record_task_demos(task: str, out, extra: int = 0, seed: int = 0, image_size:
     for name in names + (["demo.mp4"] if video else []):
         check_output_file(out / name, overwrite=overwrite)
     env = TaviEnv(task, image_size=image_size, render_mode="rgb_array" if video else None)
-    summary: dict = {"task": task, "dir": str(out), "demos": []}
+    rows = []
     try:
         for i, (name, placement) in enumerate(zip(names, task_demo_placements(env.config, extra, seed))):
             demo, frames = record_demo(env, placement=placement, seed=seed + i, video=video and i == 0,
                                        progress=progress and i == 0)
-            path = save_demo(demo, out / name)
-            summary["demos"].append({"path": str(path), "steps": len(demo), "success": demo.metadata["success"],
-                                     "placement": demo.metadata["placement"]})
-            if i == 0:
-                summary.update(path=str(path), steps=len(demo), success=demo.metadata["success"],
-                               placement=demo.metadata["placement"])
-                if video:
-                    summary["video"] = str(write_video(frames, out / "demo.mp4"))
+            rows.append({"path": str(save_demo(demo, out / name)), "steps": len(demo),
+                         "success": demo.metadata["success"], "placement": demo.metadata["placement"]})
+            if i == 0 and video:
+                rows[0]["video"] = str(write_video(frames, out / "demo.mp4"))
     finally:
         env.close()
-    return summary
+    return {"task": task, **rows[0], "demos": rows}
