@@ -125,6 +125,8 @@ def test_demos_that_do_not_fit_the_task_are_refused_naming_file_and_field(demo_f
     d = align_file(demo_file, PreprocessConfig(drop_still=False))
     d.action = d.action[:, :22]
     cases.append((save_aligned([d], tmp_path / "short_action.h5"), _req(), "action has shape (96, 22)"))
+    slow = align_file(demo_file, PreprocessConfig(rate_hz=5.0, drop_still=False))
+    cases.append((save_aligned([slow], tmp_path / "5hz.h5"), _req(), "0.2 s apart, the control period is 0.1 s"))
     for path, req, msg in cases:
         with pytest.raises(InputError) as e:
             load_training_demos(path, req)

@@ -185,8 +185,12 @@ def check_demo_fits(d: AlignedDemo, req: DemoRequirements, expert: bool = True) 
     grid = np.asarray(d.grid_index)
     if len(grid) != k or not np.array_equal(grid, np.arange(k)) or (d.grid_length and d.grid_length != k):
         raise InputError(f"{where}: grid_index skips control steps (preprocessed with still steps dropped); the "
-                         "demonstration the base policy replays needs every 10 Hz step (tavi data preprocess "
-                         "--keep-still, or give the tavi-demo file)")
+                         "demonstration the base policy replays needs every 10 Hz step (tavi data preprocess or export "
+                         "--no-drop, or give the tavi-demo file)")
+    step = np.diff(np.asarray(d.timestamps, dtype=np.float64))
+    if len(step) and not np.allclose(step, 1.0 / CONTROL_HZ, atol=1e-3):
+        raise InputError(f"{where}: timestamps are {float(np.median(step)):g} s apart, the control period is "
+                         f"{1.0 / CONTROL_HZ:g} s (preprocessed at another rate; use --rate {CONTROL_HZ:g})")
     if k - 1 > req.episode_length:
         raise InputError(f"{where}: {k - 1} commands at 10 Hz ({(k - 1) / CONTROL_HZ:g} s), longer than a "
                          f"{req.task} episode ({req.episode_length} steps): it does not fit the task's episode "
