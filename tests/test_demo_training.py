@@ -59,8 +59,13 @@ def test_a_demo_file_reads_as_the_env_observations_and_actions(demo_file):
     assert len(obs) == len(ep.observations) == env.config.episode_length + 1
     for key in ("image", "tactile", "hand_joints", "arm_pose"):
         assert np.array_equal(np.stack([o[key] for o in obs]), np.stack([o[key] for o in ep.observations])), key
-    assert np.array_equal(base_actions(d), np.asarray(ep.actions).astype(np.float32).astype(np.float64))
-    assert np.array_equal(base_actions(d), load_demo(demo_file).actions.astype(np.float64))
+    stored = load_demo(demo_file).actions.astype(np.float64)
+    assert np.array_equal(stored, np.asarray(ep.actions).astype(np.float32))  # the executed targets, as float32
+    base = base_actions(d)
+    assert np.array_equal(base[:, :19], stored[:, :19])  # joints and wrist position: the file's values
+    assert np.abs(base[:, 19:] - stored[:, 19:]).max() < 1e-7  # the wrist quaternion, normalised in float64
+    assert np.abs(base[:, 19:] - np.asarray(ep.actions)[:, 19:]).max() < 1e-7
+    assert np.allclose(np.linalg.norm(base[:, 19:], axis=1), 1.0, atol=1e-15)
     check_demo_fits(d, _req())
 
 
@@ -127,6 +132,10 @@ def test_demos_that_do_not_fit_the_task_are_refused_naming_file_and_field(demo_f
     cases.append((save_aligned([d], tmp_path / "short_action.h5"), _req(), "action has shape (96, 22)"))
     slow = align_file(demo_file, PreprocessConfig(rate_hz=5.0, drop_still=False))
     cases.append((save_aligned([slow], tmp_path / "5hz.h5"), _req(), "0.2 s apart, the control period is 0.1 s"))
+    zero = align_file(demo_file, PreprocessConfig(drop_still=False))
+    zero.action[7, 19:] = 0.0
+    cases.append((save_aligned([zero], tmp_path / "zero_quat.h5"), _req(), "zero wrist quaternion (dims 19-22) at "
+                                                                            "step 7"))
     for path, req, msg in cases:
         with pytest.raises(InputError) as e:
             load_training_demos(path, req)
@@ -174,7 +183,8 @@ def test_frozen_commands_freeze_the_base_policy(demo_file, tmp_path, capsys, ima
 
     trainer = TaviTrainer(TrainConfig(task=TASK, image_encoder=str(image_encoder), demo=str(frozen)), tmp_path / "r")
     first = load_demo(frozen).actions[0].astype(np.float64)
-    assert np.array_equal(trainer.demo_actions, np.repeat(first[None], len(trainer.demo_actions), 0))
+    assert np.array_equal(trainer.demo_actions, np.repeat(trainer.demo_actions[:1], len(trainer.demo_actions), 0))
+    assert np.abs(trainer.demo_actions[0] - first).max() < 1e-7  # the file's first command (quaternion normalised)
 
 
 def test_config_records_the_demo_path_and_resume_reads_it(demo_file, tmp_path, image_encoder):

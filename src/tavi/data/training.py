@@ -180,6 +180,10 @@ def check_demo_fits(d: AlignedDemo, req: DemoRequirements, expert: bool = True) 
         if not np.isfinite(a).all():
             row = int(np.flatnonzero(~np.isfinite(a.reshape(k, -1)).all(axis=1))[0])
             raise InputError(f"{where}: {name} contains NaN or infinite values (first at step {row})")
+    norms = np.linalg.norm(action[:, 19:], axis=1)
+    if np.any(norms < 1e-6):
+        raise InputError(f"{where}: action has a zero wrist quaternion (dims 19-22) at step "
+                         f"{int(np.flatnonzero(norms < 1e-6)[0])}")
     if not expert:
         return
     grid = np.asarray(d.grid_index)
@@ -211,8 +215,14 @@ def load_training_demos(path: str | os.PathLike, req: DemoRequirements,
 
 def base_actions(d: AlignedDemo) -> np.ndarray:
     """(T, 23) float64 the commands the base policy replays: one per control step of the demonstration (the
-    last aligned row, whose period lies past the recording, is left out; past the end the base holds the last)."""
-    return np.asarray(d.action[:-1], dtype=np.float64)
+    last aligned row, whose period lies past the recording, is left out; past the end the base holds the last).
+
+    Each wrist quaternion (dims 19-22) is normalised in float64, as the env normalises a commanded one: a file
+    stores float32, which leaves a unit quaternion up to 1e-7 off unit length."""
+    a = np.array(d.action[:-1], dtype=np.float64)
+    for row in a:  # row by row, the env's own operation (a vectorised norm may round differently)
+        row[19:] = row[19:] / np.linalg.norm(row[19:])
+    return a
 
 
 def observations(d: AlignedDemo) -> list[dict[str, np.ndarray]]:
