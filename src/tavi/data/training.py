@@ -113,8 +113,8 @@ def load_demos(path: str | os.PathLike) -> list[AlignedDemo]:
             if is_lerobot(path):
                 demos = _read_from(read_lerobot(path), path)
             elif is_holodex(path):
-                raise InputError(f"{path}: a Holo-Dex recording; import it first (tavi data import {path} --out "
-                                 "DIR --task TASK --image-size PX) and give the imported directory")
+                raise InputError(f"{path}: a Holo-Dex recording; import it first (tavi data import {path} --format "
+                                 "holodex --out DIR --task TASK --image-size PX) and give the imported directory")
             else:
                 files = sorted((p for p in path.glob("*.h5") if not p.name.startswith(".")),
                                key=lambda p: natural_key(p.name))
