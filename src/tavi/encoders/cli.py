@@ -37,11 +37,12 @@ def demo_cache_path(task: str, n_extra: int, seed: int, cache_dir: Path) -> Path
 
 def load_or_collect_demos(task: str, n_extra: int, seed: int, cache_dir: Path, progress: bool = True):
     """Task demos (expert + ``n_extra``), cached as :func:`demo_cache_path`."""
-    from .data import DemoArrays, collect_task_demos
-
+    from ..data.preprocess import AlignedDemo
     from ..io import atomic_file
+    from .data import collect_task_demos
 
-    keys = ("images", "hand_joints", "arm_pose", "actions", "tactile")
+    keys = ("images", "hand_joints", "arm_pose", "actions", "tactile")  # the cache's arrays
+    attrs = ("image", "hand_joints", "arm_pose", "action", "tactile")  # AlignedDemo's
     path = demo_cache_path(task, n_extra, seed, cache_dir)
     if path.is_file():
         try:
@@ -49,14 +50,14 @@ def load_or_collect_demos(task: str, n_extra: int, seed: int, cache_dir: Path, p
                 lengths = z["lengths"]
                 cuts = np.cumsum(lengths)[:-1]
                 parts = {k: np.split(z[k], cuts) for k in keys}
-                return [DemoArrays(*(parts[k][i] for k in keys), success=bool(z["success"][i]))
-                        for i in range(len(lengths))]
+                return [AlignedDemo.from_arrays(*(parts[k][i] for k in keys), success=bool(z["success"][i]),
+                                                name=f"demo_{i:02d}", task=task) for i in range(len(lengths))]
         except (OSError, ValueError, KeyError, EOFError) as e:
             log.warning("%s: unreadable demo cache (%s), collecting the demos again", path, type(e).__name__)
     demos = collect_task_demos(task, n_extra=n_extra, seed=seed, progress=progress)
     with atomic_file(path) as tmp, open(tmp, "wb") as fh:  # a killed run leaves no half-written cache
         np.savez(fh, lengths=np.array([len(d) for d in demos]), success=np.array([d.success for d in demos]),
-                 **{k: np.concatenate([getattr(d, k) for d in demos]) for k in keys})
+                 **{k: np.concatenate([getattr(d, a) for d in demos]) for k, a in zip(keys, attrs)})
     return demos
 
 
@@ -67,8 +68,13 @@ def train_command(task: str, kind: str, loss: str, out: Path | None = None, demo
                   max_minutes: float | None = None, logdir: Path | None = None, tactile_repr: str = "image",
                   play_episodes: int = 40, play_steps: int = 42, weights: str | None = None,
                   augment: bool = False, root: Path = DEFAULT_ROOT, progress: bool = True,
-                  overwrite: bool = False) -> dict:
+                  overwrite: bool = False, demo=None) -> dict:
     """Train (or, for ``pretrained``, wrap) one encoder and save it; returns a summary dict.
+
+    ``demo``: where an image encoder's frames come from: a demonstration source (a path,
+    :func:`tavi.data.training.load_demos`) or a list of :class:`tavi.data.AlignedDemo` (its first stays in the
+    training split); None: the task's scripted demonstrations (the expert's and ``demos`` more), recorded once
+    and cached under ``root``.
 
     The outputs are checked first: an existing encoder file ``out`` needs ``overwrite``; ``logdir`` and the
     demo cache under ``root`` may exist (TensorBoard adds an event file; the cache is reused)."""
@@ -94,7 +100,12 @@ def train_command(task: str, kind: str, loss: str, out: Path | None = None, demo
         else:
             from .data import split_by_demo
 
-            all_demos = load_or_collect_demos(task, demos, seed, root / task / "cache", progress)
+            if demo is not None:
+                from .data import encoder_demos
+
+                all_demos = encoder_demos(demo)
+            else:
+                all_demos = load_or_collect_demos(task, demos, seed, root / task / "cache", progress)
             if drop_still:  # the paper's preprocessing (10 Hz, still transitions removed)
                 from .data import drop_still_frames
 
@@ -308,6 +319,8 @@ def add_encoder_commands(subparsers) -> None:
     t.add_argument("--loss", choices=LOSSES + ("pretrained",), default="tavi",
                    help="image: tavi|contrastive|joint|byol|bc|pretrained (needs --weights); tactile: byol")
     t.add_argument("--out", type=Path, help="encoder file (default ROOT/TASK/KIND_LOSS.pt)")
+    t.add_argument("--demo", help="image: train on these demonstrations' frames (a tavi-demo file or directory, a "
+                                  "tavi-aligned file, a LeRobot export; default: the task's scripted demos)")
     t.add_argument("--logdir", type=Path, help="TensorBoard directory, may exist (default: tb/NAME beside --out, else "
                                                  "ROOT/TASK/tb/NAME)")
     t.add_argument("--batch-size", type=at.int_at_least(2), default=64, help="default %(default)s")

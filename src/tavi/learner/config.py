@@ -73,6 +73,11 @@ class TrainConfig:
         robot_timeout: seconds a served robot has to answer each request; past it the run stops, checkpointed
             after its last complete episode (continue with ``--resume``).
         save_episodes: save every training episode as a tavi-demo file ``episodes/NNNNNN.h5`` in the run.
+        demo: the demonstration(s) (:mod:`tavi.data.training`: a tavi-demo file, a directory of them, a
+            tavi-aligned file or a LeRobot v3 dataset directory); the first is the one the base policy replays, the
+            OT reward matches and the normalisation statistics come from. None: the scripted expert's, recorded at
+            the start of the run and saved as the run's ``demo.h5``. Relative paths: to the run directory once
+            saved (:func:`tavi.data.training.config_path`).
     """
 
     task: str = DEFAULT_TASK
@@ -99,6 +104,7 @@ class TrainConfig:
     success: Literal["auto", "human"] = "auto"
     robot_timeout: float = 10.0
     save_episodes: bool = True
+    demo: str | None = None
     drqv2: DrQv2Config = field(default_factory=DrQv2Config)
     held_offset: HeldOffsetConfig = field(default_factory=HeldOffsetConfig)
 
@@ -183,6 +189,8 @@ class TrainConfig:
             p = getattr(self, name)
             if p and not resolve(p, base).is_file():
                 raise ValueError(f"{name}: encoder file not found: {resolve(p, base)}")
+        if self.demo and not resolve(self.demo, base).exists():
+            raise ValueError(f"demo: no such demonstration file or directory: {resolve(self.demo, base)}")
 
     def trained_settings(self) -> dict:
         """:meth:`to_dict` without the :data:`RUN_ONLY` settings: what a checkpoint and ``--resume`` must agree
