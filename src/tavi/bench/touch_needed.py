@@ -138,7 +138,7 @@ def leak_check(env, base: np.ndarray) -> dict:
     pre_joint = max(float(np.abs(a[t][0] - b[t][0]).max()) for t in range(first_touch))
     pre_arm = max(float(np.abs(a[t][1] - b[t][1]).max()) for t in range(first_touch))
     pa, pb = rollout(lo, PrivilegedExpertPolicy(env)), rollout(hi, PrivilegedExpertPolicy(env))
-    held = range(55, 62)  # carrying, before the release
+    held = getattr(env.task, "carry_steps", range(55, 62))  # carrying, before the release
     sag = max(float(abs(pa[t][1][2] - pb[t][1][2])) for t in held)
     arm_xyz = max(float(np.abs(pa[t][1][:3] - pb[t][1][:3]).max()) for t in held)
     return {"masses_kg": [conds[0].physics.mass, conds[-1].physics.mass], "first_touch_step": first_touch,
@@ -163,15 +163,20 @@ def run(task: str, variations, levels, squeeze_levels) -> dict:
         r["openloop"] = _counts(evaluate(env, OpenLoopPolicy(base), placements="eval")[0])
         r["privileged_expert"] = _counts(evaluate(env, PrivilegedExpertPolicy(env), placements="eval")[0])
         direction = grip_direction(env.task)
-        if direction is not None:
+        task_law = getattr(env.task, "tactile_law", None)  # a task's own scripted tactile law, if it has one
+        if task_law is not None:
+            r["tactile_law"] = _counts(evaluate(env, task_law(base), placements="eval")[0])
+        elif direction is not None:
             r["tactile_law"] = _counts(evaluate(env, TactileGripReflex(base, direction), placements="eval")[0])
         if hasattr(env.task, "grip_offsets"):
-            fit, rms = fit_thumb_load(env, base)
-            law = ThumbLoadLaw(base, env.task, fit)
+            read, joint = getattr(env.task, "load_joint", (36, 14))  # (step, joint) whose servo error carries the load
+            fit, rms = fit_thumb_load(env, base, read=read, joint=joint)
+            law = ThumbLoadLaw(base, env.task, fit, read=read, joint=joint)
             r["thumb_load_law"] = {"fit_mass_kg": {"a": fit[0], "b_per_rad": fit[1], "rms": rms},
                                    **_counts(evaluate(env, law, placements="eval")[0])}
         if variation == "physics":
-            r["constant_residual"] = constant_grid(env, base, levels, squeeze_levels)
+            r["constant_residual"] = constant_grid(env, base, levels,
+                                                   getattr(env.task, "squeeze_levels", squeeze_levels))
             r["leaks"] = leak_check(env, base)
         r["first_image"] = first_image_check(task, variation)
         r["seconds"] = round(time.time() - t0, 1)
@@ -182,13 +187,15 @@ def run(task: str, variations, levels, squeeze_levels) -> dict:
 
 def calibrate(task: str, masses=(0.03, 0.1, 0.2, 0.4), frictions=(0.7, 0.85, 1.0),
               squeezes=tuple(np.round(np.arange(-0.1, 0.36, 0.05), 3))) -> list[dict]:
-    """The grid behind the peg's squeeze fit (tavi.tasks.peg_insertion._SQUEEZE_FIT): the expert's plan with a
-    given squeeze at the nominal placement, unbreakable pegs; success and the largest sustained grip (N)."""
+    """The grid behind a task's squeeze fit (e.g. tavi.tasks.peg_insertion._SQUEEZE_FIT): the expert's plan with a
+    given squeeze at the nominal placement, unbreakable objects; success and the largest sustained grip (N). A task
+    may give its own grid as ``calibration_grid`` = (masses, frictions, squeezes)."""
     from tavi.envs import TaviEnv
     from tavi.envs.scene import CONTROL_HZ
     from tavi.tasks import Condition, Physics
 
     env = TaviEnv(task, render_image=False, variation="physics")
+    masses, frictions, squeezes = getattr(env.task, "calibration_grid", (masses, frictions, squeezes))
     rows = []
     for m, mu in itertools.product(masses, frictions):
         for sq in squeezes:

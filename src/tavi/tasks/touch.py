@@ -114,3 +114,86 @@ def grip_direction(task: Task) -> np.ndarray | None:
     """The task's squeeze direction in joint space (16,), or None if it defines none."""
     d = getattr(task, "grip_direction", None)
     return None if d is None else np.asarray(d, dtype=np.float64)
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# Sponge flipping: a slip reflex on the pinch pads (owned with tasks/sponge_flipping.py; docs/touch.md, sponge).
+# ---------------------------------------------------------------------------------------------------------------
+
+
+def pad_shear(tactile: np.ndarray) -> float:
+    """Total shear force (N) on the pads: ``Σ_pads |(Σ_taxels x, Σ_taxels y)|`` of a tactile reading (15, 4, 4, 3)
+    (pad frames). While a pinch holds an object up, this is the part of its weight the pads carry."""
+    f = np.asarray(tactile, dtype=np.float64).reshape(tactile.shape[0], -1, 3).sum(axis=1)
+    return float(np.hypot(f[:, 0], f[:, 1]).sum())
+
+
+class TactileLoadSqueeze:
+    """Open-loop replay of ``base_actions`` (T, 23) plus a squeeze set by touch alone, during the task's test lift
+    (steps ``window``): each step the pads' shear (:func:`pad_shear` of ``obs["tactile"]``, the smaller of this
+    step's and the last one's, so that a one-step transient at first contact does not count) gives a load estimate
+    m = ``fit[0]`` · shear ^ ``fit[1]`` (kg; :func:`fit_shear_load`), and the squeeze becomes the largest
+    ``task.squeeze_for_load(m)`` (rad, for the lowest friction of the range) seen so far; the hand targets get
+    ``task.grip_offsets(squeeze)`` (T, 16) from then on. A sponge held up reads its weight; one that slips reads
+    the friction force of the grip, which grows as the squeeze does, so the squeeze ratchets up until the sponge
+    is held. No privileged state."""
+
+    name = "tactile_load_squeeze"
+
+    def __init__(self, base_actions: np.ndarray, task: Task, fit: tuple[float, float],
+                 window: tuple[int, int] = (42, 54), margin: float = 0.0):
+        self.base = np.asarray(base_actions, dtype=np.float64)
+        self.task, self.fit, self.window, self.margin = task, fit, window, margin
+        self._cache: dict[float, np.ndarray] = {}
+        self.reset(None)
+
+    def reset(self, placement: Placement | None) -> None:
+        self.squeeze: float | None = None
+        self.mass_estimate = 0.0
+        self._last = 0.0
+
+    def _offsets(self, squeeze: float) -> np.ndarray:
+        key = round(squeeze, 4)
+        if key not in self._cache:
+            self._cache[key] = self.task.grip_offsets(key)
+        return self._cache[key]
+
+    def act(self, obs: dict, step: int) -> np.ndarray:
+        if self.window[0] <= step < self.window[1]:
+            shear = pad_shear(obs["tactile"])
+            felt = min(shear, self._last)
+            self._last = shear
+            if felt > 0:
+                m = float(self.fit[0] * felt ** self.fit[1])
+                s = self.task.squeeze_for_load(m) + self.margin
+                if self.squeeze is None or s > self.squeeze:
+                    self.squeeze, self.mass_estimate = s, m
+        a = self.base[min(step, len(self.base) - 1)].copy()
+        if self.squeeze is not None and self.squeeze > self.task.demo_squeeze:
+            a[:16] += self._offsets(self.squeeze)[min(step, self.task.config.episode_length - 1)]
+        return a
+
+
+def fit_shear_load(env, n: int = 24, seed: int = 1000, window: tuple[int, int] = (46, 53)) -> tuple[tuple[float, float], float]:
+    """Calibrate the pads as a scale: under the privileged expert (which holds every sponge) on ``n`` training
+    conditions of the env's regime (seed ``seed``, never the evaluation conditions), a least-squares fit of
+    log m = log a + b · log(mean pad shear over ``window``). Returns ((a, b), rms relative error of m)."""
+    rng = np.random.default_rng(seed)
+    xs, ys = [], []
+    for i in range(n):
+        c = env.task.sample_condition(rng)
+        policy = PrivilegedExpertPolicy(env)
+        obs, info = env.reset(seed=seed + i, options={"condition": c})
+        policy.reset(info["placement"])
+        shears = []
+        for t in range(window[1]):
+            obs, *_ = env.step(policy.act(obs, t))
+            if t >= window[0]:
+                shears.append(pad_shear(obs["tactile"]))
+        if np.mean(shears) > 0:
+            xs.append(np.log(np.mean(shears)))
+            ys.append(np.log(c.physics.mass))
+    A = np.c_[np.ones(len(xs)), xs]
+    coef, *_ = np.linalg.lstsq(A, np.asarray(ys), rcond=None)
+    rel = float(np.sqrt(np.mean((np.exp(A @ coef - ys) - 1) ** 2)))
+    return (float(np.exp(coef[0])), float(coef[1])), rel
