@@ -16,6 +16,9 @@ task's full placement ranges), on the regime's 10 fixed evaluation conditions:
 Usage (results go to docs/touch.md):
 
     MUJOCO_GL=egl PYTHONPATH=src nice -n 10 python -m tavi.bench.touch_needed --task peg_insertion --out touch.json
+
+``--reward`` instead checks whether the OT reward ranks the outcomes of these rollouts (AUROC of success against
+each failure mode, under a given or a random image encoder); ``--calibrate`` prints a task's squeeze calibration.
 """
 
 from __future__ import annotations
@@ -146,6 +149,60 @@ def leak_check(env, base: np.ndarray) -> dict:
             "carrying_wrist_z_diff_m": sag, "carrying_wrist_xyz_diff_m": arm_xyz}
 
 
+def reward_ranking(task: str, variation: str, encoder: str | None = None, crush: float = 0.1,
+                   frames: int = 10) -> dict:
+    """Does the OT reward rank the outcomes? On the regime's 10 evaluation conditions, rollouts of open-loop replay,
+    the privileged expert, the task's tactile law (if any) and a too-hard constant squeeze (``crush`` rad along the
+    grip direction, which crushes the light objects); each rollout's OT cost is the mean cosine distance of its last
+    ``frames`` frames to the demonstration's last frame (the paper's reward is minus a scale times this) under an
+    image encoder (a file, or a randomly initialised small CNN when None). AUROC of success against each failure
+    mode (broken / other), ranked by minus the cost (``tavi.bench.reward_auroc.auroc``)."""
+    import torch
+
+    from tavi.bench.reward_auroc import auroc
+    from tavi.encoders.encoder import Encoder, load_encoder
+    from tavi.envs import TaviEnv
+    from tavi.evaluation import ExpertPolicy, OpenLoopPolicy, run_episode
+    from tavi.reward.ot import cosine_cost
+    from tavi.tasks.touch import ConstantResidualPolicy, PrivilegedExpertPolicy, grip_direction
+
+    torch.manual_seed(0)
+    env = TaviEnv(task, variation=variation)
+    try:
+        enc = load_encoder(encoder) if encoder else Encoder(
+            {"modality": "image", "backbone": "small_cnn", "image_size": env.image_size, "out_dim": 128})
+        demo = run_episode(env, ExpertPolicy(env.task), placement=env.config.nominal, seed=0, record=True)
+        base = np.asarray(demo.actions)
+        goal = enc.encode(demo.observations[-1]["image"][None])
+        policies = {"openloop": OpenLoopPolicy(base), "privileged_expert": PrivilegedExpertPolicy(env)}
+        task_law = getattr(env.task, "tactile_law", None)
+        if task_law is not None:
+            policies["tactile_law"] = task_law(env, base)
+        direction = grip_direction(env.task)
+        if direction is not None:
+            off = np.zeros(23)
+            off[:16] = crush * direction
+            policies["crush"] = ConstantResidualPolicy(base, off)
+        rows = []
+        for name, pol in policies.items():
+            for k, c in enumerate(env.task.eval_conditions()):
+                ep = run_episode(env, pol, seed=0, condition=c, record=True)
+                imgs = np.stack([o["image"] for o in ep.observations[-frames:]])
+                cost = float(cosine_cost(enc.encode(imgs), goal).mean())
+                rows.append({"policy": name, "condition": k, "success": bool(ep.success), "broken": bool(ep.broken),
+                             "cost": cost})
+    finally:
+        env.close()
+    score = np.array([-r["cost"] for r in rows])
+    ok = np.array([r["success"] for r in rows])
+    broken = np.array([r["broken"] for r in rows])
+    return {"task": task, "variation": variation, "encoder": encoder or "random small_cnn",
+            "episodes": len(rows), "successes": int(ok.sum()), "broken": int((~ok & broken).sum()),
+            "other_failures": int((~ok & ~broken).sum()),
+            "auroc_all": auroc(score[ok], score[~ok]), "auroc_broken": auroc(score[ok], score[~ok & broken]),
+            "auroc_other": auroc(score[ok], score[~ok & ~broken]), "rows": rows}
+
+
 def run(task: str, variations, levels, squeeze_levels) -> dict:
     from tavi.envs import TaviEnv
     from tavi.evaluation import OpenLoopPolicy, evaluate
@@ -165,7 +222,7 @@ def run(task: str, variations, levels, squeeze_levels) -> dict:
         direction = grip_direction(env.task)
         task_law = getattr(env.task, "tactile_law", None)  # a task's own scripted tactile law, if it has one
         if task_law is not None:
-            r["tactile_law"] = _counts(evaluate(env, task_law(base), placements="eval")[0])
+            r["tactile_law"] = _counts(evaluate(env, task_law(env, base), placements="eval")[0])
         elif direction is not None:
             r["tactile_law"] = _counts(evaluate(env, TactileGripReflex(base, direction), placements="eval")[0])
         if hasattr(env.task, "grip_offsets"):
@@ -239,11 +296,22 @@ def main(argv=None) -> int:
     p.add_argument("--out", default=None, help="JSON file for the full results")
     p.add_argument("--calibrate", action="store_true",
                    help="only print the squeeze calibration grid (success, max sustained grip) and exit")
+    p.add_argument("--reward", action="store_true",
+                   help="only the OT reward's ranking of outcomes (AUROC of success vs each failure mode) and exit")
+    p.add_argument("--encoder", default=None, help="image encoder file for --reward (default: a random small CNN)")
     args = p.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(message)s")
     logging.getLogger("tavi").setLevel(logging.WARNING)  # one line per episode otherwise
     if args.calibrate:
         calibrate(args.task)
+        return 0
+    if args.reward:
+        res = [reward_ranking(args.task, v, args.encoder) for v in args.variations]
+        if args.out:
+            with open(args.out, "w") as f:
+                json.dump(res, f, indent=1)
+        for r in res:
+            print({k: v for k, v in r.items() if k != "rows"})
         return 0
     res = run(args.task, args.variations, tuple(args.levels), tuple(args.squeeze_levels))
     if args.out:

@@ -48,7 +48,7 @@ PLACE_HEIGHT = SPONGE_HALF[1] + 0.0035
 RETRACT_HEIGHT = 0.32
 #: Control steps (10 Hz) of the test-lift window: the pinch pads carry the load from about step 42; the main lift
 #: starts at step 54.
-TEST_WINDOW = (42, 56)
+TEST_WINDOW = (42, 54)
 
 #: The least squeeze (rad) that holds a sponge through lift, roll and placing: s = a + b · m g / μ (a fit to the
 #: calibration grid, 30-800 g, friction 0.7-1.0; docs/touch.md); the privileged expert adds SQUEEZE_MARGIN.
@@ -78,12 +78,14 @@ class SpongeFlipping(Task):
     carry_steps = range(62, 70)
     calibration_grid = ((0.03, 0.08, 0.2, 0.5, 0.8), (0.7, 1.0), tuple(np.round(np.arange(-0.17, 0.04, 0.02), 3)))
 
-    def tactile_law(self, base_actions: np.ndarray):
-        """The scripted tactile feedback law of this task (:class:`tavi.tasks.touch.TactileSlipSqueeze`) on the
-        open-loop replay of ``base_actions`` (T, 23)."""
-        from .touch import TactileSlipSqueeze
+    def tactile_law(self, env, base_actions: np.ndarray):
+        """The scripted tactile feedback law of this task (:class:`tavi.tasks.touch.TactileLoadSqueeze`) on the
+        open-loop replay of ``base_actions`` (T, 23), its pad scale calibrated on training conditions of ``env``
+        (:func:`tavi.tasks.touch.fit_shear_load`)."""
+        from .touch import TactileLoadSqueeze, fit_shear_load
 
-        return TactileSlipSqueeze(base_actions, self)
+        fit, _ = fit_shear_load(env)
+        return TactileLoadSqueeze(base_actions, self, fit, window=TEST_WINDOW)
 
     def objects_xml(self) -> str:
         hx, hy, hz = SPONGE_HALF

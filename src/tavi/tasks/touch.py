@@ -117,7 +117,8 @@ def grip_direction(task: Task) -> np.ndarray | None:
 
 
 # ---------------------------------------------------------------------------------------------------------------
-# Sponge flipping: a slip reflex on the pinch pads (owned with tasks/sponge_flipping.py; docs/touch.md, sponge).
+# Sponge flipping: the pads as a scale, and a squeeze set from the weight they feel (with tasks/sponge_flipping.py;
+# docs/touch.md, "Sponge flipping").
 # ---------------------------------------------------------------------------------------------------------------
 
 
