@@ -37,8 +37,10 @@ def pinched_pose(squeeze: float) -> np.ndarray:
 
 GRASP_POINT = np.array([0.07, 0.045, -0.011])  # palm frame: between the thumb and index fingertips
 GRASP_HEIGHT = 0.016
-#: The thumb comes down this far (m) beyond the sponge's end, then slides up to it: it never lands on the sponge.
-BACKOFF = 0.01
+#: The hand pinches this far (m) from the sponge's centre along the pinch axis, towards the thumb: the thumb comes
+#: down beyond the sponge's end, never on it, and the index finger pushes the sponge onto the thumb. Nothing touches
+#: the sponge before a pad does, so proprioception carries no cue of the hidden physics before touch (a test).
+THUMB_GAP = 0.01
 #: The slow test lift (m, over 0.8 s, then a 1 s hold): the weight reaches the pinch and the index pad, before
 #: the sponge leaves the table for good.
 TEST_LIFT = 0.012
@@ -52,10 +54,10 @@ TEST_WINDOW = (42, 54)
 
 #: The least squeeze (rad) that holds a sponge through lift, roll and placing: s = a + b · m g / μ (a fit to the
 #: calibration grid, 30-800 g, friction 0.7-1.0; docs/touch.md); the privileged expert adds SQUEEZE_MARGIN.
-_SQUEEZE_FIT = (-0.172, 0.0205)
-SQUEEZE_MARGIN = 0.01
+_SQUEEZE_FIT = (-0.170, 0.0222)
+SQUEEZE_MARGIN = 0.015
 #: The demonstrator squeezes just enough for the nominal sponge: a smaller margin than the privileged expert's.
-DEMO_MARGIN = 0.006
+DEMO_MARGIN = 0.004
 #: Hidden physics: 30-800 g (a sponge soaked to a varying degree: log-uniform), friction 0.7-1.0. The pinch needs
 #: about 0.5 N + 2 m g / μ of grip (measured), and the sponge is crushed (torn: it turns dark) above 1.5 × that.
 PHYSICS = PhysicsRange(mass=(0.03, 0.8), friction=(0.7, 1.0), grip_base=0.5, grip_slope=2.0, break_factor=1.5)
@@ -145,13 +147,13 @@ class SpongeFlipping(Task):
         yaw = placement.yaw
         home = np.asarray(self.config.home_arm)
         pinched = pinched_pose(squeeze)
-        back = (c[0] - BACKOFF * np.cos(yaw), c[1] - BACKOFF * np.sin(yaw))
+        c = (c[0] - THUMB_GAP * np.cos(yaw), c[1] - THUMB_GAP * np.sin(yaw))  # where the hand pinches
         keys = [
             (0.0, OPEN, None, 0.0),
             (0.8, OPEN, (*c, GRASP_HEIGHT + 0.12), 0.0),
-            (1.4, BACKSTOP, (*back, GRASP_HEIGHT + 0.12), 0.0),
-            (2.2, BACKSTOP, (*back, GRASP_HEIGHT), 0.0),  # the thumb comes down beyond the sponge's end
-            (2.6, BACKSTOP, (*c, GRASP_HEIGHT), 0.0),  # and slides up to it
+            (1.4, BACKSTOP, (*c, GRASP_HEIGHT + 0.12), 0.0),
+            (2.2, BACKSTOP, (*c, GRASP_HEIGHT), 0.0),  # the thumb comes down beyond the sponge's end
+            (2.6, BACKSTOP, (*c, GRASP_HEIGHT), 0.0),
             (3.6, pinched, (*c, GRASP_HEIGHT), 0.0),
             (4.4, pinched, (*c, GRASP_HEIGHT + TEST_LIFT), 0.0),  # a slow test lift: the pads feel the weight
             (5.4, pinched, (*c, GRASP_HEIGHT + TEST_LIFT), 0.0),

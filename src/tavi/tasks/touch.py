@@ -131,27 +131,28 @@ def pad_shear(tactile: np.ndarray) -> float:
 
 class TactileLoadSqueeze:
     """Open-loop replay of ``base_actions`` (T, 23) plus a squeeze set by touch alone, during the task's test lift
-    (steps ``window``): each step the pads' shear (:func:`pad_shear` of ``obs["tactile"]``, the smaller of this
-    step's and the last one's, so that a one-step transient at first contact does not count) gives a load estimate
-    m = ``fit[0]`` · shear ^ ``fit[1]`` (kg; :func:`fit_shear_load`), and the squeeze becomes the largest
-    ``task.squeeze_for_load(m)`` (rad, for the lowest friction of the range) seen so far; the hand targets get
-    ``task.grip_offsets(squeeze)`` (T, 16) from then on. A sponge held up reads its weight; one that slips reads
+    (steps ``window``): each step the pads' shear (:func:`pad_shear` of ``obs["tactile"]``, the smallest of the
+    last ``hold`` readings, so that a transient does not count) gives a load estimate m = ``fit[0]`` · shear ^
+    ``fit[1]`` (kg; :func:`fit_shear_load`), and the squeeze moves towards the largest ``task.squeeze_for_load(m)``
+    (rad, for the lowest friction of the range) seen so far, by at most ``rate`` rad per step (a reflex's
+    bandwidth; a jump would hit the object); the hand targets get ``task.grip_offsets(squeeze)`` (T, 16). A sponge held up reads its weight; one that slips reads
     the friction force of the grip, which grows as the squeeze does, so the squeeze ratchets up until the sponge
     is held. No privileged state."""
 
     name = "tactile_load_squeeze"
 
     def __init__(self, base_actions: np.ndarray, task: Task, fit: tuple[float, float],
-                 window: tuple[int, int] = (42, 54), margin: float = 0.0):
+                 window: tuple[int, int] = (42, 54), margin: float = 0.0, hold: int = 3, rate: float = 0.02):
         self.base = np.asarray(base_actions, dtype=np.float64)
-        self.task, self.fit, self.window, self.margin = task, fit, window, margin
+        self.task, self.fit, self.window, self.margin, self.hold, self.rate = task, fit, window, margin, hold, rate
         self._cache: dict[float, np.ndarray] = {}
         self.reset(None)
 
     def reset(self, placement: Placement | None) -> None:
         self.squeeze: float | None = None
         self.mass_estimate = 0.0
-        self._last = 0.0
+        self._target: float | None = None
+        self._recent: list[float] = []
 
     def _offsets(self, squeeze: float) -> np.ndarray:
         key = round(squeeze, 4)
@@ -161,14 +162,16 @@ class TactileLoadSqueeze:
 
     def act(self, obs: dict, step: int) -> np.ndarray:
         if self.window[0] <= step < self.window[1]:
-            shear = pad_shear(obs["tactile"])
-            felt = min(shear, self._last)
-            self._last = shear
+            self._recent = (self._recent + [pad_shear(obs["tactile"])])[-self.hold:]
+            felt = min(self._recent) if len(self._recent) == self.hold else 0.0
             if felt > 0:
                 m = float(self.fit[0] * felt ** self.fit[1])
                 s = self.task.squeeze_for_load(m) + self.margin
-                if self.squeeze is None or s > self.squeeze:
-                    self.squeeze, self.mass_estimate = s, m
+                if self._target is None or s > self._target:
+                    self._target, self.mass_estimate = s, m
+        if self._target is not None:
+            start = self.task.demo_squeeze if self.squeeze is None else self.squeeze
+            self.squeeze = float(min(self._target, start + self.rate)) if self._target > start else start
         a = self.base[min(step, len(self.base) - 1)].copy()
         if self.squeeze is not None and self.squeeze > self.task.demo_squeeze:
             a[:16] += self._offsets(self.squeeze)[min(step, self.task.config.episode_length - 1)]
