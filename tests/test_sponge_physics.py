@@ -41,7 +41,8 @@ def test_sponge_has_hidden_physics_with_a_grip_window():
     # The squeeze joints are in the residual (the learner can squeeze), and the squeeze grows with m g / μ.
     assert any(sf.SQUEEZE_DIRECTION[d] for d in cfg.residual_dims if d < 16)
     light, heavy = r.make(r.mass[0], r.friction[1]), r.make(r.mass[1], r.friction[0])
-    assert sf.squeeze_for(light) < make_task("sponge_flipping").demo_squeeze + 0.01 < sf.squeeze_for(heavy)
+    demo = make_task("sponge_flipping").demo_squeeze
+    assert demo <= sf.squeeze_for(light) < demo + 0.02 and sf.squeeze_for(heavy) > demo + 0.15
 
 
 def test_privileged_expert_holds_the_lightest_and_the_heaviest(env):

@@ -1,4 +1,10 @@
-"""Sponge flipping (paper §V-A): a sponge lying flat on the table must end balanced on its side."""
+"""Sponge flipping (paper §V-A): a sponge lying flat on the table must end balanced on its side.
+
+Hidden physics (issue 13 §1; docs/touch.md, "Sponge flipping"): each episode's sponge has its own mass and friction,
+invisible to the camera. The pinch must squeeze it firmly enough to hold it through the lift and the roll, and not
+so hard that it is crushed; the load reaches the index fingertip pad during a slow test lift, before the squeeze
+has to be right.
+"""
 
 from __future__ import annotations
 
@@ -24,7 +30,7 @@ OPEN = np.array(_INDEX_OPEN + _REST * 2 + _THUMB_OPEN)
 BACKSTOP = np.array(_INDEX_OPEN + _REST * 2 + _THUMB_BACKSTOP)
 #: The index finger's flexion targets (j0..j3, rad) at squeeze 0; the squeeze ``s`` (rad) adds ``s`` to j1, j2
 #: and j3 (:data:`SQUEEZE_DIRECTION`). The pinch holds the sponge between the index finger's distal link and the
-#: thumb; its grip grows by about 0.65 N per 0.01 rad (docs/touch.md, calibration).
+#: thumb; its grip grows by about 0.7 N per 0.01 rad (docs/touch.md, calibration).
 _INDEX_PINCH = [0.0, 0.80, 1.27, 0.86]
 SQUEEZE_DIRECTION = np.zeros(16)
 SQUEEZE_DIRECTION[1:4] = 1.0
@@ -52,8 +58,9 @@ RETRACT_HEIGHT = 0.32
 #: starts at step 54.
 TEST_WINDOW = (42, 54)
 
-#: The least squeeze (rad) that holds a sponge through lift, roll and placing: s = a + b · m g / μ (a fit to the
-#: calibration grid, 30-800 g, friction 0.7-1.0; docs/touch.md); the privileged expert adds SQUEEZE_MARGIN.
+#: The least squeeze (rad) that holds a sponge through lift, roll and placing: s = a + b · m g / μ (a least-squares
+#: fit to the least squeezes measured at the physics regime's evaluation conditions, which agrees with the
+#: calibration grid; docs/touch.md); the privileged expert adds SQUEEZE_MARGIN.
 _SQUEEZE_FIT = (-0.170, 0.0222)
 SQUEEZE_MARGIN = 0.015
 #: The demonstrator squeezes just enough for the nominal sponge: a smaller margin than the privileged expert's.
