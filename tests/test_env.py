@@ -130,7 +130,7 @@ def _assert_same_rollout(r1, r2):
 
 def test_same_seed_same_actions_are_deterministic():
     task = "sponge_flipping"
-    actions = _expert_actions(task, make_task(task).config.nominal, 40)
+    actions = _expert_actions(task, make_task(task).config.nominal, 50)  # into the test lift: the index pad loaded
     env1, env2 = TaviEnv(task), TaviEnv(task)
     try:
         r1 = _rollout(env1, 7, actions)
