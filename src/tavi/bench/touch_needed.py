@@ -16,6 +16,9 @@ task's full placement ranges), on the regime's 10 fixed evaluation conditions:
 Usage (results go to docs/touch.md):
 
     MUJOCO_GL=egl PYTHONPATH=src nice -n 10 python -m tavi.bench.touch_needed --task peg_insertion --out touch.json
+
+``--reward`` instead checks whether the OT reward ranks the outcomes of these rollouts (AUROC of success against
+each failure mode, under a given or a random image encoder); ``--calibrate`` prints a task's squeeze calibration.
 """
 
 from __future__ import annotations
@@ -138,12 +141,66 @@ def leak_check(env, base: np.ndarray) -> dict:
     pre_joint = max(float(np.abs(a[t][0] - b[t][0]).max()) for t in range(first_touch))
     pre_arm = max(float(np.abs(a[t][1] - b[t][1]).max()) for t in range(first_touch))
     pa, pb = rollout(lo, PrivilegedExpertPolicy(env)), rollout(hi, PrivilegedExpertPolicy(env))
-    held = range(55, 62)  # carrying, before the release
+    held = getattr(env.task, "carry_steps", range(55, 62))  # carrying, before the release
     sag = max(float(abs(pa[t][1][2] - pb[t][1][2])) for t in held)
     arm_xyz = max(float(np.abs(pa[t][1][:3] - pb[t][1][:3]).max()) for t in held)
     return {"masses_kg": [conds[0].physics.mass, conds[-1].physics.mass], "first_touch_step": first_touch,
             "before_touch_max_joint_diff_rad": pre_joint, "before_touch_max_arm_diff": pre_arm,
             "carrying_wrist_z_diff_m": sag, "carrying_wrist_xyz_diff_m": arm_xyz}
+
+
+def reward_ranking(task: str, variation: str, encoder: str | None = None, crush: float = 0.1,
+                   frames: int = 10) -> dict:
+    """Does the OT reward rank the outcomes? On the regime's 10 evaluation conditions, rollouts of open-loop replay,
+    the privileged expert, the task's tactile law (if any) and a too-hard constant squeeze (``crush`` rad along the
+    grip direction, which crushes the light objects); each rollout's OT cost is the mean cosine distance of its last
+    ``frames`` frames to the demonstration's last frame (the paper's reward is minus a scale times this) under an
+    image encoder (a file, or a randomly initialised small CNN when None). AUROC of success against each failure
+    mode (broken / other), ranked by minus the cost (``tavi.bench.reward_auroc.auroc``)."""
+    import torch
+
+    from tavi.bench.reward_auroc import auroc
+    from tavi.encoders.encoder import Encoder, load_encoder
+    from tavi.envs import TaviEnv
+    from tavi.evaluation import ExpertPolicy, OpenLoopPolicy, run_episode
+    from tavi.reward.ot import cosine_cost
+    from tavi.tasks.touch import ConstantResidualPolicy, PrivilegedExpertPolicy, grip_direction
+
+    torch.manual_seed(0)
+    env = TaviEnv(task, variation=variation)
+    try:
+        enc = load_encoder(encoder) if encoder else Encoder(
+            {"modality": "image", "backbone": "small_cnn", "image_size": env.image_size, "out_dim": 128})
+        demo = run_episode(env, ExpertPolicy(env.task), placement=env.config.nominal, seed=0, record=True)
+        base = np.asarray(demo.actions)
+        goal = enc.encode(demo.observations[-1]["image"][None])
+        policies = {"openloop": OpenLoopPolicy(base), "privileged_expert": PrivilegedExpertPolicy(env)}
+        task_law = getattr(env.task, "tactile_law", None)
+        if task_law is not None:
+            policies["tactile_law"] = task_law(env, base)
+        direction = grip_direction(env.task)
+        if direction is not None:
+            off = np.zeros(23)
+            off[:16] = crush * direction
+            policies["crush"] = ConstantResidualPolicy(base, off)
+        rows = []
+        for name, pol in policies.items():
+            for k, c in enumerate(env.task.eval_conditions()):
+                ep = run_episode(env, pol, seed=0, condition=c, record=True)
+                imgs = np.stack([o["image"] for o in ep.observations[-frames:]])
+                cost = float(cosine_cost(enc.encode(imgs), goal).mean())
+                rows.append({"policy": name, "condition": k, "success": bool(ep.success), "broken": bool(ep.broken),
+                             "cost": cost})
+    finally:
+        env.close()
+    score = np.array([-r["cost"] for r in rows])
+    ok = np.array([r["success"] for r in rows])
+    broken = np.array([r["broken"] for r in rows])
+    return {"task": task, "variation": variation, "encoder": encoder or "random small_cnn",
+            "episodes": len(rows), "successes": int(ok.sum()), "broken": int((~ok & broken).sum()),
+            "other_failures": int((~ok & ~broken).sum()),
+            "auroc_all": auroc(score[ok], score[~ok]), "auroc_broken": auroc(score[ok], score[~ok & broken]),
+            "auroc_other": auroc(score[ok], score[~ok & ~broken]), "rows": rows}
 
 
 def run(task: str, variations, levels, squeeze_levels) -> dict:
@@ -163,15 +220,20 @@ def run(task: str, variations, levels, squeeze_levels) -> dict:
         r["openloop"] = _counts(evaluate(env, OpenLoopPolicy(base), placements="eval")[0])
         r["privileged_expert"] = _counts(evaluate(env, PrivilegedExpertPolicy(env), placements="eval")[0])
         direction = grip_direction(env.task)
-        if direction is not None:
+        task_law = getattr(env.task, "tactile_law", None)  # a task's own scripted tactile law, if it has one
+        if task_law is not None:
+            r["tactile_law"] = _counts(evaluate(env, task_law(env, base), placements="eval")[0])
+        elif direction is not None:
             r["tactile_law"] = _counts(evaluate(env, TactileGripReflex(base, direction), placements="eval")[0])
         if hasattr(env.task, "grip_offsets"):
-            fit, rms = fit_thumb_load(env, base)
-            law = ThumbLoadLaw(base, env.task, fit)
+            read, joint = getattr(env.task, "load_joint", (36, 14))  # (step, joint) whose servo error carries the load
+            fit, rms = fit_thumb_load(env, base, read=read, joint=joint)
+            law = ThumbLoadLaw(base, env.task, fit, read=read, joint=joint)
             r["thumb_load_law"] = {"fit_mass_kg": {"a": fit[0], "b_per_rad": fit[1], "rms": rms},
                                    **_counts(evaluate(env, law, placements="eval")[0])}
         if variation == "physics":
-            r["constant_residual"] = constant_grid(env, base, levels, squeeze_levels)
+            r["constant_residual"] = constant_grid(env, base, levels,
+                                                   getattr(env.task, "squeeze_levels", squeeze_levels))
             r["leaks"] = leak_check(env, base)
         r["first_image"] = first_image_check(task, variation)
         r["seconds"] = round(time.time() - t0, 1)
@@ -182,13 +244,15 @@ def run(task: str, variations, levels, squeeze_levels) -> dict:
 
 def calibrate(task: str, masses=(0.03, 0.1, 0.2, 0.4), frictions=(0.7, 0.85, 1.0),
               squeezes=tuple(np.round(np.arange(-0.1, 0.36, 0.05), 3))) -> list[dict]:
-    """The grid behind the peg's squeeze fit (tavi.tasks.peg_insertion._SQUEEZE_FIT): the expert's plan with a
-    given squeeze at the nominal placement, unbreakable pegs; success and the largest sustained grip (N)."""
+    """The grid behind a task's squeeze fit (e.g. tavi.tasks.peg_insertion._SQUEEZE_FIT): the expert's plan with a
+    given squeeze at the nominal placement, unbreakable objects; success and the largest sustained grip (N). A task
+    may give its own grid as ``calibration_grid`` = (masses, frictions, squeezes)."""
     from tavi.envs import TaviEnv
     from tavi.envs.scene import CONTROL_HZ
     from tavi.tasks import Condition, Physics
 
     env = TaviEnv(task, render_image=False, variation="physics")
+    masses, frictions, squeezes = getattr(env.task, "calibration_grid", (masses, frictions, squeezes))
     rows = []
     for m, mu in itertools.product(masses, frictions):
         for sq in squeezes:
@@ -232,11 +296,22 @@ def main(argv=None) -> int:
     p.add_argument("--out", default=None, help="JSON file for the full results")
     p.add_argument("--calibrate", action="store_true",
                    help="only print the squeeze calibration grid (success, max sustained grip) and exit")
+    p.add_argument("--reward", action="store_true",
+                   help="only the OT reward's ranking of outcomes (AUROC of success vs each failure mode) and exit")
+    p.add_argument("--encoder", default=None, help="image encoder file for --reward (default: a random small CNN)")
     args = p.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(message)s")
     logging.getLogger("tavi").setLevel(logging.WARNING)  # one line per episode otherwise
     if args.calibrate:
         calibrate(args.task)
+        return 0
+    if args.reward:
+        res = [reward_ranking(args.task, v, args.encoder) for v in args.variations]
+        if args.out:
+            with open(args.out, "w") as f:
+                json.dump(res, f, indent=1)
+        for r in res:
+            print({k: v for k, v in r.items() if k != "rows"})
         return 0
     res = run(args.task, args.variations, tuple(args.levels), tuple(args.squeeze_levels))
     if args.out:
