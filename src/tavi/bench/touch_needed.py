@@ -106,6 +106,27 @@ def fit_thumb_load(env, base: np.ndarray, read: int = 36, joint: int = 14, n: in
     return (float(coef[0]), float(coef[1])), rms
 
 
+def fit_tactile_load(env, base: np.ndarray, read: int = 35, n: int = 40, seed: int = 1000):
+    """Least-squares fit of the privileged expert's squeeze on :func:`~tavi.tasks.touch.pad_load` at step ``read``
+    under open-loop replay, on ``n`` training conditions of the env's regime (seed ``seed``)."""
+    from tavi.tasks.peg_insertion import squeeze_for
+    from tavi.tasks.touch import pad_load
+
+    rng = np.random.default_rng(seed)
+    xs, ys = [], []
+    for i in range(n):
+        c = env.task.sample_condition(rng)
+        obs, _ = env.reset(seed=seed + i, options={"condition": c})
+        for t in range(read):
+            obs, *_ = env.step(base[t])
+        xs.append(pad_load(obs["tactile"]))
+        ys.append(squeeze_for(c.physics))
+    A = np.asarray(xs)
+    coef, *_ = np.linalg.lstsq(A, np.asarray(ys), rcond=None)
+    rms = float(np.sqrt(np.mean((A @ coef - ys) ** 2)))
+    return coef, rms
+
+
 def leak_check(env, base: np.ndarray) -> dict:
     """Same placement, seed and actions (open-loop replay), lightest vs heaviest evaluation object: the largest
     proprioceptive difference before any pad is touched, and after (under the privileged expert, carrying)."""
@@ -149,7 +170,8 @@ def leak_check(env, base: np.ndarray) -> dict:
 def run(task: str, variations, levels, squeeze_levels) -> dict:
     from tavi.envs import TaviEnv
     from tavi.evaluation import OpenLoopPolicy, evaluate
-    from tavi.tasks.touch import PrivilegedExpertPolicy, TactileGripReflex, ThumbLoadLaw, grip_direction
+    from tavi.tasks.touch import (PrivilegedExpertPolicy, TactileGripReflex, TactileLoadLaw, ThumbLoadLaw,
+                                  grip_direction)
 
     out: dict = {"task": task, "date": time.strftime("%Y-%m-%d"), "regimes": {}}
     for variation in variations:
@@ -166,6 +188,16 @@ def run(task: str, variations, levels, squeeze_levels) -> dict:
         if direction is not None:
             r["tactile_law"] = _counts(evaluate(env, TactileGripReflex(base, direction), placements="eval")[0])
         if hasattr(env.task, "grip_offsets"):
+            w, rms = fit_tactile_load(env, base, n=40)
+            law = TactileLoadLaw(base, env.task, w)
+            r["tactile_load_law"] = {"weights": [float(v) for v in w], "rms_rad": rms,
+                                     **_counts(evaluate(env, law, placements="eval")[0])}
+            r["tactile_load_law_random20"] = _counts(evaluate(env, law, placements="random", episodes=20,
+                                                              seed=100)[0])
+            r["privileged_expert_random20"] = _counts(evaluate(env, PrivilegedExpertPolicy(env), placements="random",
+                                                               episodes=20, seed=100)[0])
+            r["openloop_random20"] = _counts(evaluate(env, OpenLoopPolicy(base), placements="random", episodes=20,
+                                                      seed=100)[0])
             fit, rms = fit_thumb_load(env, base)
             law = ThumbLoadLaw(base, env.task, fit)
             r["thumb_load_law"] = {"fit_mass_kg": {"a": fit[0], "b_per_rad": fit[1], "rms": rms},
@@ -180,10 +212,11 @@ def run(task: str, variations, levels, squeeze_levels) -> dict:
     return out
 
 
-def calibrate(task: str, masses=(0.03, 0.1, 0.2, 0.4), frictions=(0.7, 0.85, 1.0),
-              squeezes=tuple(np.round(np.arange(-0.1, 0.36, 0.05), 3))) -> list[dict]:
+def calibrate(task: str, masses=(0.03, 0.06, 0.12, 0.25), frictions=(0.75, 0.875, 1.0),
+              squeezes=tuple(np.round(np.arange(-0.1, 0.31, 0.05), 3)), carry_from: int = 48) -> list[dict]:
     """The grid behind the peg's squeeze fit (tavi.tasks.peg_insertion._SQUEEZE_FIT): the expert's plan with a
-    given squeeze at the nominal placement, unbreakable pegs; success and the largest sustained grip (N)."""
+    given carrying squeeze at the nominal placement, unbreakable pegs; success, the largest sustained grip (N)
+    before step ``carry_from`` (the closing) and from it on (carrying)."""
     from tavi.envs import TaviEnv
     from tavi.envs.scene import CONTROL_HZ
     from tavi.tasks import Condition, Physics
@@ -194,27 +227,31 @@ def calibrate(task: str, masses=(0.03, 0.1, 0.2, 0.4), frictions=(0.7, 0.85, 1.0
         for sq in squeezes:
             obs, info = env.reset(seed=0, options={"condition": Condition(env.config.nominal, Physics(m, mu))})
             plan = env.task._plan(info["placement"], float(sq))
-            grip = 0.0
+            grip = np.zeros(env.config.episode_length)
             for t in range(env.config.episode_length):
                 obs, _, _, _, info = env.step(plan.action((t + 1) / CONTROL_HZ))
-                grip = max(grip, env.grip_force)
+                grip[t] = env.grip_force
             rows.append({"mass": m, "friction": mu, "squeeze": float(sq), "success": bool(info["success"]),
-                         "max_grip_N": round(grip, 2)})
+                         "max_grip_N": round(float(grip.max()), 2),
+                         "closing_grip_N": round(float(grip[:carry_from].max()), 2),
+                         "carrying_grip_N": round(float(grip[carry_from:].max()), 2)})
         row = [r for r in rows if r["mass"] == m and r["friction"] == mu]
         print(f"m {m:.2f} kg, mu {mu:.2f}, m g/mu {m * 9.81 / mu:4.2f} N: "
-              + " ".join(f"{'S' if r['success'] else '-'}{r['max_grip_N']:4.1f}" for r in row), flush=True)
+              + " ".join(f"{'S' if r['success'] else '-'}{r['closing_grip_N']:4.1f}/{r['carrying_grip_N']:4.1f}"
+                         for r in row), flush=True)
     return rows
 
 
 def markdown(res: dict) -> str:
     lines = [f"### {res['task']} ({res['date']})", "",
-             "| regime | open-loop | privileged expert | best constant residual | tactile reflex | thumb-load law "
-             "| first image identical |",
-             "|---|---|---|---|---|---|---|"]
+             "| regime | open-loop | privileged expert | best constant residual | tactile load law | tactile reflex "
+             "| thumb-load law | first image identical |",
+             "|---|---|---|---|---|---|---|---|"]
     for v, r in res["regimes"].items():
         const = r.get("constant_residual", {}).get("best")
         lines.append(f"| {v} | {r['openloop']['successes']}/10 | {r['privileged_expert']['successes']}/10 | "
                      f"{'-' if const is None else str(const['successes']) + '/10'} | "
+                     f"{r['tactile_load_law']['successes'] if 'tactile_load_law' in r else '-'}/10 | "
                      f"{r['tactile_law']['successes'] if 'tactile_law' in r else '-'}/10 | "
                      f"{r['thumb_load_law']['successes'] if 'thumb_load_law' in r else '-'}/10 | "
                      f"{r['first_image']['identical']}/{r['first_image']['of']} |")

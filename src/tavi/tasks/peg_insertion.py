@@ -58,6 +58,7 @@ CUP_POS = (0.06, 0.12)
 CUP_INNER_RADIUS = 0.032
 CUP_WALL = 0.006
 CUP_HEIGHT = 0.06
+BROKEN_FRICTION = 0.05
 
 
 class PegInsertion(Task):
@@ -85,6 +86,12 @@ class PegInsertion(Task):
             f'rgba="0.85 0.2 0.15 1" friction="1 0.01 0.001" condim="4" priority="1"/></body>'
         )
 
+    def mark_broken(self, model) -> None:
+        """A broken peg turns dark grey and crumbles out of the pinch (its friction drops to
+        :data:`BROKEN_FRICTION`): it falls wherever it broke, so the final frames show it out of the cup."""
+        super().mark_broken(model)
+        model.geom_friction[np.flatnonzero(model.geom_bodyid == self.object_body_id(model)), 0] = BROKEN_FRICTION
+
     def _peg_qpos_adr(self, model) -> int:
         jid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, "peg")
         return int(model.jnt_qposadr[jid])
@@ -108,10 +115,9 @@ class PegInsertion(Task):
         return lambda: float(1.0 - min(1.0, np.linalg.norm(data.xpos[bid] - goal) / d0))
 
     def grip_offsets(self, squeeze: float) -> np.ndarray:
-        """(T, 16) hand-target offsets (rad), step by step, that turn the demonstration's squeeze into ``squeeze``
-        (the plan at the nominal placement; T = episode length)."""
-        demo_sq = squeeze_for(self.config.nominal_physics, DEMO_MARGIN)
-        a, b = self._plan(self.config.nominal, squeeze), self._plan(self.config.nominal, demo_sq)
+        """(T, 16) hand-target offsets (rad), step by step, that turn the demonstration's carrying squeeze into
+        ``squeeze`` (the plan at the nominal placement; T = episode length). Zero until the weighing lift."""
+        a, b = self._plan(self.config.nominal, squeeze), self._plan(self.config.nominal, DEMO_SQUEEZE)
         ts = (np.arange(self.config.episode_length) + 1) / 10.0
         return np.array([a.action(t)[:16] - b.action(t)[:16] for t in ts])
 
@@ -119,19 +125,21 @@ class PegInsertion(Task):
     def squeeze_for_load(mass: float) -> float:
         """The squeeze (rad) for a peg of ``mass`` kg at the lowest friction of the range (what a policy that
         felt the weight but not the friction would use)."""
-        return squeeze_for(PHYSICS.make(mass, PHYSICS.friction[0]), DEMO_MARGIN)
+        return squeeze_for(PHYSICS.make(mass, PHYSICS.friction[0]))
 
     def expert(self, placement: Placement, physics: Physics | None = None) -> ExpertPlan:
         """Reach over the peg, put the thumb behind it, push it onto the thumb with index and middle finger,
         squeeze, lift (slowly at first), carry it over the cup, lower and let go.
 
-        The squeeze is :func:`squeeze_for` the nominal physics with :data:`DEMO_MARGIN` (the demonstration's), or
-        with ``physics`` the one for that object (privileged)."""
-        sq = squeeze_for(self.config.nominal_physics, DEMO_MARGIN) if physics is None else squeeze_for(physics)
+        The hand closes on the peg with the same light pinch (:data:`CLOSE_SQUEEZE`) whatever the peg; the squeeze
+        it carries with is set during the weighing lift, when the peg's weight has come onto the fingers: the
+        demonstration's :data:`DEMO_SQUEEZE` without ``physics``, or with it :func:`squeeze_for` that peg
+        (privileged)."""
+        sq = DEMO_SQUEEZE if physics is None else squeeze_for(physics)
         return self._plan(placement, sq)
 
     def _plan(self, placement: Placement, sq: float) -> ExpertPlan:
-        pressed, closed = pressed_pose(sq), closed_pose(sq)
+        pressed, pinched, closed = pressed_pose(CLOSE_SQUEEZE), closed_pose(CLOSE_SQUEEZE), closed_pose(sq)
         p = (placement.x, placement.y)
         cup = CUP_POS
         home = np.asarray(self.config.home_arm)
@@ -141,8 +149,8 @@ class PegInsertion(Task):
             (2.0, OPEN, (*p, GRASP_HEIGHT)),
             (2.6, BACKSTOP, (*p, GRASP_HEIGHT)),
             (3.4, pressed, (*p, GRASP_HEIGHT)),
-            (4.2, closed, (*p, GRASP_HEIGHT)),  # a slow close: the thumb takes the peg's weight gradually
-            (4.8, closed, (*p, GRASP_HEIGHT + TEST_LIFT)),
+            (4.2, pinched, (*p, GRASP_HEIGHT)),  # a slow close: the thumb takes the peg's weight gradually
+            (4.8, closed, (*p, GRASP_HEIGHT + TEST_LIFT)),  # the weighing lift: the carrying squeeze comes in
             (5.6, closed, (*p, CARRY_HEIGHT)),
             (6.8, closed, (*cup, CARRY_HEIGHT)),
             (7.6, closed, (*cup, RELEASE_HEIGHT)),
@@ -157,23 +165,26 @@ class PegInsertion(Task):
         return ExpertPlan(times, actions)
 
 
-#: The least squeeze (rad) that holds a peg, s = a + b · m g / μ (a fit to the expert's plan on 20-300 g pegs,
-#: friction 0.7-1.0; docs/touch.md), and the privileged expert's margin above it.
-_SQUEEZE_FIT = (-0.07, 0.05)
+#: The least carrying squeeze (rad) that holds a peg, s = a + b · m g / μ (a fit to the calibration grid of the
+#: expert's plan, docs/touch.md), and the privileged expert's margin above it.
+_SQUEEZE_FIT = (-0.075, 0.076)
 SQUEEZE_MARGIN = 0.03
-#: The demonstrator squeezes just enough for the nominal peg: a smaller margin than the privileged expert's.
-DEMO_MARGIN = 0.01
+#: The squeeze (rad past the touch) of the pinch that closes on the peg, the same for every peg and plan.
+CLOSE_SQUEEZE = -0.04
+#: The demonstrator carries with a light squeeze, enough for the nominal (light, grippy) peg.
+DEMO_SQUEEZE = -0.04
 
 
 def squeeze_for(physics: Physics, margin: float = SQUEEZE_MARGIN) -> float:
-    """The privileged expert's squeeze (rad) for an object: ``margin`` above the least that holds it."""
+    """The privileged expert's carrying squeeze (rad) for an object: ``margin`` above the least that holds it."""
     a, b = _SQUEEZE_FIT
     return float(a + b * physics.mass * GRAVITY / physics.friction + margin)
 
 
-#: Hidden physics of the peg: 30-400 g (log-uniform), friction 0.7-1.0; the pinch needs 4 N + 3 m g / μ of
-#: grip (measured), and the peg breaks above 1.5 × that.
-PHYSICS = PhysicsRange(mass=(0.03, 0.4), friction=(0.7, 1.0), grip_base=4.0, grip_slope=3.0, break_factor=1.5)
+#: Hidden physics of the peg: 30-300 g (log-uniform), friction 0.75-1.0. The grip the pinch needs is
+#: 6.25 N + 3.8 m g / μ (the sustained grip at the privileged expert's squeeze, from the calibration grid), and
+#: the peg breaks above 1.4 × that: a squeeze firm enough for a heavy, slippery peg crushes a light, grippy one.
+PHYSICS = PhysicsRange(mass=(0.03, 0.3), friction=(0.75, 1.0), grip_base=6.25, grip_slope=3.8, break_factor=1.4)
 NOMINAL = Placement(0.06, -0.08)
 CONFIG = TaskConfig(
     name="peg_insertion",

@@ -110,6 +110,41 @@ class ThumbLoadLaw:
         return a
 
 
+def pad_load(tactile: np.ndarray) -> np.ndarray:
+    """(4,) what a tactile law reads of a (15, 4, 4, 3) reading (N): 1, the pads' total normal force, and their
+    shear summed along the pads' x (towards the fingertips) and y axes."""
+    t = np.asarray(tactile, dtype=np.float64)
+    sx, sy = t[..., :2].sum(axis=(0, 1, 2))
+    return np.array([1.0, float(np.clip(t[..., 2], 0, None).sum()), float(sx), float(sy)])
+
+
+class TactileLoadLaw:
+    """Open-loop replay of ``base_actions``; at step ``read`` of the weighing lift (the peg's weight has come onto
+    the fingers, the carrying squeeze is not set yet) it reads the pads (:func:`pad_load`: total normal force and
+    total shear, ``obs["tactile"]`` only), maps them linearly to a squeeze ``w · pad_load + margin`` (``weights``
+    = w, fitted on training conditions, docs/touch.md) and from then on adds ``task.grip_offsets(squeeze)``."""
+
+    name = "tactile_load_law"
+
+    def __init__(self, base_actions: np.ndarray, task: Task, weights, read: int = 35, margin: float = 0.0):
+        self.base = np.asarray(base_actions, dtype=np.float64)
+        self.task, self.weights, self.read, self.margin = task, np.asarray(weights, dtype=np.float64), read, margin
+        self.reset(None)
+
+    def reset(self, placement: Placement | None) -> None:
+        self._offsets = None
+        self.squeeze = None
+
+    def act(self, obs: dict, step: int) -> np.ndarray:
+        if step == self.read:
+            self.squeeze = float(self.weights @ pad_load(obs["tactile"]) + self.margin)
+            self._offsets = self.task.grip_offsets(self.squeeze)
+        a = self.base[min(step, len(self.base) - 1)].copy()
+        if self._offsets is not None:
+            a[:16] += self._offsets[min(step, len(self._offsets) - 1)]
+        return a
+
+
 def grip_direction(task: Task) -> np.ndarray | None:
     """The task's squeeze direction in joint space (16,), or None if it defines none."""
     d = getattr(task, "grip_direction", None)
