@@ -155,6 +155,8 @@ def test_a_broken_peg_is_a_failure_and_looks_broken():
         assert ep.broken and not ep.success
         bid = env.task.object_body_id(env.model)
         assert np.allclose(env.model.geom_rgba[env.model.geom_bodyid == bid][:, :3], 0.15)
+        # It crumbled out of the pinch: it lies on the table, not in the cup or the retracted hand.
+        assert env.data.xpos[bid][2] < 0.05
         # The last frame shows it: the broken peg is dark where the intact one is red.
         red = lambda img: int(((img[..., 0] > 150) & (img[..., 1] < 90)).sum())  # noqa: E731
         assert red(ok.observations[-1]["image"]) > 20 and red(ep.observations[-1]["image"]) == 0
@@ -164,6 +166,38 @@ def test_a_broken_peg_is_a_failure_and_looks_broken():
                                               (0.85, 0.2, 0.15))
     finally:
         env.close()
+
+
+def test_tactile_load_law_reads_only_the_pads_and_holds_the_heavy_peg():
+    """The pads at the weighing lift tell a heavy peg from a light one: the law, fitted on training conditions
+    (never the evaluation ones), squeezes the heaviest evaluation peg harder than the lightest, holds the heavy one
+    the demonstration drops, and does not crush the light one; it reads nothing but ``obs["tactile"]``."""
+    from tavi.bench.touch_needed import fit_tactile_load
+    from tavi.tasks.touch import TactileLoadLaw
+
+    env = TaviEnv("peg_insertion", render_image=False, variation="physics")
+    base = _demo_actions(env)
+    w, _ = fit_tactile_load(env, base, n=16)
+    conds = sorted(env.task.eval_conditions(), key=lambda c: c.physics.mass)
+    nominal = env.config.nominal
+    law = TactileLoadLaw(base, env.task, w)
+    squeezes = []
+    for c in (conds[0], conds[-1]):
+        ep = run_episode(env, law, seed=0, condition=Condition(nominal, c.physics))
+        assert ep.success and not ep.broken, c
+        squeezes.append(law.squeeze)
+    assert squeezes[1] > squeezes[0] + 0.1
+    ep = run_episode(env, OpenLoopPolicy(base), seed=0, condition=Condition(nominal, conds[-1].physics))
+    assert not ep.success
+    # Only the tactile reading moves the law: blank the other observations and the actions are the same.
+    obs, _ = env.reset(seed=0, options={"condition": conds[-1]})
+    law.reset(None)
+    blank = {k: np.zeros_like(v) for k, v in obs.items() if k != "tactile"}
+    tac = np.zeros((15, 4, 4, 3), dtype=np.float32)
+    a = [law.act({**obs, "tactile": tac}, t) for t in range(40)]
+    law.reset(None)
+    b = [law.act({**blank, "tactile": tac}, t) for t in range(40)]
+    assert np.array_equal(np.array(a), np.array(b))
 
 
 def test_random_evaluation_samples_physics():
