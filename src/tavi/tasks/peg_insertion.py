@@ -139,7 +139,7 @@ class PegInsertion(Task):
         return self._plan(placement, sq)
 
     def _plan(self, placement: Placement, sq: float) -> ExpertPlan:
-        pressed, pinched, closed = pressed_pose(CLOSE_SQUEEZE), closed_pose(CLOSE_SQUEEZE), closed_pose(sq)
+        pressed, closed = pressed_pose(CLOSE_SQUEEZE), closed_pose(sq)
         p = (placement.x, placement.y)
         cup = CUP_POS
         home = np.asarray(self.config.home_arm)
@@ -149,8 +149,8 @@ class PegInsertion(Task):
             (2.0, OPEN, (*p, GRASP_HEIGHT)),
             (2.6, BACKSTOP, (*p, GRASP_HEIGHT)),
             (3.4, pressed, (*p, GRASP_HEIGHT)),
-            (4.2, pinched, (*p, GRASP_HEIGHT)),  # a slow close: the thumb takes the peg's weight gradually
-            (4.8, closed, (*p, GRASP_HEIGHT + TEST_LIFT)),  # the weighing lift: the carrying squeeze comes in
+            (4.2, closed, (*p, GRASP_HEIGHT)),  # a slow close: the thumb takes the weight, the squeeze comes in
+            (4.8, closed, (*p, GRASP_HEIGHT + TEST_LIFT)),
             (5.6, closed, (*p, CARRY_HEIGHT)),
             (6.8, closed, (*cup, CARRY_HEIGHT)),
             (7.6, closed, (*cup, RELEASE_HEIGHT)),
@@ -167,7 +167,7 @@ class PegInsertion(Task):
 
 #: The least carrying squeeze (rad) that holds a peg, s = a + b · m g / μ (a fit to the calibration grid of the
 #: expert's plan, docs/touch.md), and the privileged expert's margin above it.
-_SQUEEZE_FIT = (-0.075, 0.076)
+_SQUEEZE_FIT = (-0.08, 0.096)
 SQUEEZE_MARGIN = 0.03
 #: The squeeze (rad past the touch) of the pinch that closes on the peg, the same for every peg and plan.
 CLOSE_SQUEEZE = -0.04
@@ -181,10 +181,10 @@ def squeeze_for(physics: Physics, margin: float = SQUEEZE_MARGIN) -> float:
     return float(a + b * physics.mass * GRAVITY / physics.friction + margin)
 
 
-#: Hidden physics of the peg: 30-300 g (log-uniform), friction 0.75-1.0. The grip the pinch needs is
-#: 6.25 N + 3.8 m g / μ (the sustained grip at the privileged expert's squeeze, from the calibration grid), and
-#: the peg breaks above 1.4 × that: a squeeze firm enough for a heavy, slippery peg crushes a light, grippy one.
-PHYSICS = PhysicsRange(mass=(0.03, 0.3), friction=(0.75, 1.0), grip_base=6.25, grip_slope=3.8, break_factor=1.4)
+#: Hidden physics of the peg: 40-250 g (log-uniform), friction 0.75-1.0. The grip the pinch needs is
+#: 8 N + 3.84 m g / μ (the largest sustained grip at the privileged expert's squeeze, from the calibration grid),
+#: and the peg breaks above 1.2 × that: a squeeze firm enough for a heavy, slippery peg crushes a light, grippy one.
+PHYSICS = PhysicsRange(mass=(0.04, 0.25), friction=(0.75, 1.0), grip_base=8.0, grip_slope=3.84, break_factor=1.2)
 NOMINAL = Placement(0.06, -0.08)
 CONFIG = TaskConfig(
     name="peg_insertion",
