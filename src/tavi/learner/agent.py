@@ -48,6 +48,9 @@ class LearnerSetup:
         object_height: height (m) of the moved object's centre above the table (task config).
         arm_offset_scale: metres per actor unit of the arm position offsets (task config).
         reward_scale: the run's OT reward scale (owned by the trainer; learners that need scaled rewards read it).
+        demo_touch: (T,) the demonstration's total pad normal force (N) in the observation of each step, or None.
+        tactile_slice: (start, stop) of the raw per-pad (x, y, z) force sums in the policy input, or None (no
+            tactile input, or an encoded one).
     """
 
     obs_dim: int
@@ -59,6 +62,8 @@ class LearnerSetup:
     object_height: float = 0.0
     arm_offset_scale: float = 1.0
     reward_scale: "RewardScale | None" = None
+    demo_touch: np.ndarray | None = None
+    tactile_slice: tuple[int, int] | None = None
 
 
 @runtime_checkable

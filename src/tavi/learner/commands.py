@@ -63,7 +63,7 @@ def check_sections(cfg: TrainConfig, defaults: TrainConfig | None = None) -> Non
     from .learners import LEARNER_SECTIONS
 
     defaults = defaults or TrainConfig()
-    for section in ("drqv2", "held_offset"):
+    for section in ("drqv2", "held_offset", "touch_offset"):
         if section not in LEARNER_SECTIONS[cfg.learner] and getattr(cfg, section) != getattr(defaults, section):
             changed = [k for k, v in getattr(cfg, section).to_dict().items()
                        if v != getattr(getattr(defaults, section), k)]

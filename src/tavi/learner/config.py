@@ -15,6 +15,7 @@ from ..tasks import DEFAULT_TASK, TASK_NAMES
 from .drqv2.config import DrQv2Config
 from .features import OPTIONAL_INPUTS, POLICY_INPUTS
 from .held_offset.config import HeldOffsetConfig
+from .touch_offset.config import TouchOffsetConfig
 
 REWARD_FEATURES = ("image", "tactile", "image+tactile")
 ARM_OFFSET_WINDOWS = ("episode", "reach")
@@ -32,7 +33,7 @@ METHODS = {
 #: The paper's offline baselines (tavi.baselines): fitted on the task's demonstrations, no online RL; ``tavi run
 #: --method tdex|bet`` runs them, ``tavi train`` refuses them.
 OFFLINE_METHODS = ("tdex", "bet")
-LEARNER_NAMES = ("drqv2", "held_offset", "two_level")
+LEARNER_NAMES = ("drqv2", "held_offset", "two_level", "touch_offset", "held_touch")
 CONFIG_FILE = "config.json"
 #: Settings of earlier versions that moved (a run saved with them is an error that says where they went).
 RENAMED = {"agent": "drqv2", "finite_horizon": "drqv2.terminal_at_end (default true)"}
@@ -47,8 +48,10 @@ class TrainConfig:
         steps: env-step budget (whole episodes while the next fits).
         seed: the run's seed (>= 0).
         method: see :data:`METHODS`; sets ``policy_inputs`` and ``reward_features`` unless they are given.
-        learner: ``drqv2`` (per-step residual, the paper's), ``held_offset`` (one arm offset per episode) or
-            ``two_level`` (both: held offset on the arm, DrQ-v2 on the fingers).
+        learner: ``drqv2`` (per-step residual, the paper's), ``held_offset`` (one arm offset per episode from the
+            first image), ``two_level`` (held offset on the arm, DrQ-v2 on the fingers), ``touch_offset`` (one
+            finger offset per episode from the pads) or ``held_touch`` (held offset on the arm, touch offset on the
+            fingers).
         variation: the task's variation regime, ``full`` or ``physics`` (hidden physics only).
         image_encoder, tactile_encoder: encoder files (relative paths: to the run directory once saved).
         policy_inputs: blocks of the policy input (None: the method's), a subset of image, tactile, proprio, base,
@@ -68,7 +71,7 @@ class TrainConfig:
     steps: int = 10_000
     seed: int = 0
     method: Literal["tavi", "avi", "tactile_only", "image_tactile_reward", "tdex", "bet"] = "tavi"
-    learner: Literal["drqv2", "held_offset", "two_level"] = "held_offset"
+    learner: Literal["drqv2", "held_offset", "two_level", "touch_offset", "held_touch"] = "held_offset"
     variation: Literal["full", "physics"] = "full"
     image_encoder: str | None = None
     tactile_encoder: str | None = None
@@ -85,6 +88,7 @@ class TrainConfig:
     torch_threads: int = 1
     drqv2: DrQv2Config = field(default_factory=DrQv2Config)
     held_offset: HeldOffsetConfig = field(default_factory=HeldOffsetConfig)
+    touch_offset: TouchOffsetConfig = field(default_factory=TouchOffsetConfig)
 
     def __post_init__(self):
         if self.task not in TASK_NAMES:
@@ -133,6 +137,8 @@ class TrainConfig:
             self.drqv2 = DrQv2Config(**self.drqv2)
         if isinstance(self.held_offset, dict):
             self.held_offset = HeldOffsetConfig(**self.held_offset)
+        if isinstance(self.touch_offset, dict):
+            self.touch_offset = TouchOffsetConfig(**self.touch_offset)
 
     @property
     def inputs(self) -> tuple[str, ...]:
@@ -173,7 +179,8 @@ class TrainConfig:
         if not isinstance(d, dict):
             raise ValueError(f"{source}: expected a JSON object of training settings")
         d = dict(d)
-        for key, sub in (("drqv2", DrQv2Config), ("held_offset", HeldOffsetConfig)):
+        for key, sub in (("drqv2", DrQv2Config), ("held_offset", HeldOffsetConfig),
+                         ("touch_offset", TouchOffsetConfig)):
             part = d.get(key, {})
             if not isinstance(part, dict):
                 raise ValueError(f"{source}: {key} must be an object of settings")

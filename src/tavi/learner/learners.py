@@ -12,6 +12,7 @@ from .agent import Agent, LearnerSetup
 from .drqv2 import DrQv2Agent
 from .held_offset import HeldOffsetAgent, ImageChangeContext, TableChangeContext
 from .residual import ACTION_DIM, ARM_DIMS, HAND_DIMS
+from .touch_offset import TouchOffsetAgent
 from .two_level import TwoLevelAgent
 
 
@@ -39,31 +40,47 @@ def _held_offset(cfg, setup: LearnerSetup, mask: np.ndarray) -> HeldOffsetAgent:
     return HeldOffsetAgent(setup.obs_dim, ACTION_DIM, c, mask=mask, seed=setup.seed, context=context)
 
 
+def _touch_offset(cfg, setup: LearnerSetup, mask: np.ndarray) -> TouchOffsetAgent:
+    if "tactile" in cfg.inputs and setup.tactile_slice is None:
+        raise ValueError("the touch_offset learner reads the raw per-pad forces of the policy input; it does not "
+                         "work with a tactile encoder (drop --tactile-encoder)")
+    return TouchOffsetAgent(setup.obs_dim, ACTION_DIM, cfg.touch_offset, mask=mask, seed=setup.seed,
+                            demo_touch=setup.demo_touch, tactile_slice=setup.tactile_slice)
+
+
 #: learner name -> (config, setup) -> agent. "drqv2": the paper's per-step residual on the run's whole offset mask;
 #: "held_offset": one arm offset per episode from the first frame, on the mask's arm dims; "two_level": the held
-#: offset on the arm dims and DrQ-v2 on the hand dims, one OT reward.
+#: offset on the arm dims and DrQ-v2 on the hand dims, one OT reward; "touch_offset": one finger offset per episode
+#: from the pads, on the hand dims; "held_touch": the held offset on the arm dims and the touch offset on the hand
+#: dims, one OT reward.
 LEARNERS: dict[str, Callable[..., Agent]] = {
     "drqv2": lambda cfg, s: _drqv2(cfg, s, s.mask),
     "held_offset": lambda cfg, s: _held_offset(cfg, s, _part(s.mask, ARM_DIMS, "arm")),
     "two_level": lambda cfg, s: TwoLevelAgent({
         "held_offset": _held_offset(cfg, s, _part(s.mask, ARM_DIMS, "arm")),
         "drqv2": _drqv2(cfg, s, _part(s.mask, HAND_DIMS, "hand"))}),
+    "touch_offset": lambda cfg, s: _touch_offset(cfg, s, _part(s.mask, HAND_DIMS, "hand")),
+    "held_touch": lambda cfg, s: TwoLevelAgent({
+        "held_offset": _held_offset(cfg, s, _part(s.mask, ARM_DIMS, "arm")),
+        "touch_offset": _touch_offset(cfg, s, _part(s.mask, HAND_DIMS, "hand"))}),
 }
 #: Which settings sections each learner reads (a setting in another section is an error at the CLI).
-LEARNER_SECTIONS = {"drqv2": ("drqv2",), "held_offset": ("held_offset",), "two_level": ("drqv2", "held_offset")}
-AGENT_KINDS = {"drqv2": DrQv2Agent, "held_offset": HeldOffsetAgent, "two_level": TwoLevelAgent}
+LEARNER_SECTIONS = {"drqv2": ("drqv2",), "held_offset": ("held_offset",), "two_level": ("drqv2", "held_offset"),
+                    "touch_offset": ("touch_offset",), "held_touch": ("held_offset", "touch_offset")}
+AGENT_KINDS = {"drqv2": DrQv2Agent, "held_offset": HeldOffsetAgent, "two_level": TwoLevelAgent,
+               "touch_offset": TouchOffsetAgent}
 
 
 def check_learner(cfg, mask: np.ndarray) -> None:
     """The learner's needs from the run's offset mask, checked before any work (clear errors)."""
     if cfg.learner not in LEARNERS:
         raise ValueError(f"learner must be one of {tuple(LEARNERS)}, got {cfg.learner!r}")
-    if cfg.learner in ("held_offset", "two_level"):
+    if cfg.learner in ("held_offset", "two_level", "held_touch"):
         arm = _part(mask, ARM_DIMS, "arm")
         if cfg.held_offset.context == "table_change" and not arm[16:18].any():
             raise ValueError("the held_offset learner's table_change context moves the wrist's x and y (dims 16 "
                              "and 17); the offset mask has neither")
-    if cfg.learner == "two_level":
+    if cfg.learner in ("two_level", "touch_offset", "held_touch"):
         _part(mask, HAND_DIMS, "hand")
 
 

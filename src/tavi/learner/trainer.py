@@ -105,6 +105,11 @@ def check_settings(config: TrainConfig):
     return task
 
 
+def demo_touch(observations: list[dict]) -> np.ndarray:
+    """(T,) total normal force (N) of the pads in each observation."""
+    return np.array([float(np.clip(np.asarray(o["tactile"])[..., 2], 0, None).sum()) for o in observations])
+
+
 class TaviTrainer:
     """Holds the environment, the frozen encoders, the expert demonstration, the agent and the reward."""
 
@@ -143,7 +148,9 @@ class TaviTrainer:
         self.setup = LearnerSetup(obs_dim=obs_dim, mask=self.mask, seed=c.seed, steps=c.steps,
                                   demo_first_image=obs[0]["image"], camera=asdict(self.env.camera),
                                   object_height=self.task.config.object_height,
-                                  arm_offset_scale=self.task.config.arm_offset_scale, reward_scale=self.reward_scale)
+                                  arm_offset_scale=self.task.config.arm_offset_scale, reward_scale=self.reward_scale,
+                                  demo_touch=demo_touch(obs[:len(self.demo_actions)]),
+                                  tactile_slice=self._raw_tactile_slice(tactile_enc))
         self.agent = make_agent(c, self.setup)
         self.place_rng = np.random.default_rng(c.seed + 2)  # training conditions (placement, hidden physics)
         self.episode, self.global_step, self.history = 0, 0, []
@@ -152,6 +159,13 @@ class TaviTrainer:
         self._writer = None
 
     # -------------------------------------------------------------------------------------------- features
+    def _raw_tactile_slice(self, tactile_enc) -> tuple[int, int] | None:
+        """Where the raw per-pad force sums lie in the policy input (None: no tactile input, or an encoder's)."""
+        if "tactile" not in self.config.inputs or tactile_enc is not None:
+            return None
+        sl = self.features.block_slice("tactile")
+        return sl.start, sl.stop
+
     def base_action(self, t: int) -> np.ndarray:
         return self.demo_actions[min(t, len(self.demo_actions) - 1)]
 

@@ -1,0 +1,128 @@
+"""An episode-level finger learner that feels before it decides: one finger offset per episode, chosen from what the
+pads read once the object's weight is on the fingers, held while the demonstration holds the object.
+
+Beyond the paper (its residual is per step, from DrQ-v2). When what the base policy gets wrong is *how hard to
+hold* an object whose mass and friction the camera cannot see, the decision is again a contextual bandit, with the
+context felt rather than seen:
+
+* **when**: from the expert demonstration's pads (:class:`LearnerSetup.demo_touch`, the demo's total normal force per
+  step): the offset is chosen ``read_delay`` steps after the demo's first touch and applied while the demo touches
+  the object (zero before and after: the reach and the release stay the demonstration's);
+* **context**: the policy input's tactile block at that step (the per-pad x, y, z force sums, normalised), summed
+  over the pads per axis (3,): total shear along the pads' x and y and total normal force, in normalised units.
+  Without a tactile input (``--method avi``) the context is empty and the bandit learns one offset for all;
+* **critic and acting**: the held-offset learner's GP bandit (:class:`~tavi.learner.held_offset.HeldOffsetAgent`,
+  shift kernel), on the run's hand dims, with the episode's OT return as payoff.
+"""
+
+from __future__ import annotations
+
+import copy
+
+import numpy as np
+
+from ..agent import EpisodeStart
+from ..held_offset import HeldOffsetAgent, HeldOffsetConfig
+from .config import TouchOffsetConfig
+
+
+def hold_window(demo_touch: np.ndarray, threshold: float, read_delay: int) -> tuple[int, np.ndarray]:
+    """(read step, (T,) 0/1 window) from the demonstration's per-step total pad normal force ``demo_touch`` (N): the
+    window spans the steps from ``read_delay`` after the first touch (> ``threshold``) to the last touch."""
+    touch = np.flatnonzero(np.asarray(demo_touch, np.float64) > threshold)
+    if len(touch) == 0:
+        raise ValueError("the touch_offset learner needs a demonstration whose pads touch the object (every "
+                         f"per-step pad force is <= {threshold} N)")
+    first, last = int(touch[0]), int(touch[-1])
+    read = min(first + read_delay, last)
+    w = np.zeros(len(demo_touch))
+    w[read:last + 1] = 1.0
+    return read, w
+
+
+class TouchOffsetAgent:
+    """The learner; actions in actor units, zero off its mask and outside the hold window.
+
+    Args:
+        obs_dim: policy input length.
+        mask: (action_dim,) 0/1 dims it moves (the run's hand dims).
+        demo_touch: (T,) the demonstration's total pad normal force per step (N).
+        tactile_slice: (start, stop) of the policy input's tactile block (15 pads × x, y, z), or None (no tactile
+            input: an empty context).
+    """
+
+    def __init__(self, obs_dim: int, action_dim: int, config: TouchOffsetConfig = TouchOffsetConfig(),
+                 mask: np.ndarray | None = None, seed: int = 0, demo_touch=None,
+                 tactile_slice: tuple[int, int] | None = None, device: str | None = None):
+        if demo_touch is None:
+            raise ValueError("the touch_offset learner needs the demonstration's per-step pad forces")
+        self.config = config
+        self.obs_dim, self.action_dim = obs_dim, action_dim
+        self.demo_touch = np.asarray(demo_touch, np.float64)
+        self.read_step, self.window = hold_window(self.demo_touch, config.touch_threshold, config.read_delay)
+        self.tactile_slice = None if tactile_slice is None else (int(tactile_slice[0]), int(tactile_slice[1]))
+        if self.tactile_slice is not None and (self.tactile_slice[1] - self.tactile_slice[0]) % 3:
+            raise ValueError(f"the tactile block {self.tactile_slice} is not per-pad (x, y, z) forces")
+        self.bandit = HeldOffsetAgent(obs_dim, action_dim, config.bandit(), mask=mask, seed=seed + 11, context=None)
+        self.mask = self.bandit.mask
+        self._t = 0
+
+    def context(self, vec: np.ndarray) -> np.ndarray:
+        """(3,) per-axis sums over the pads of the tactile block of ``vec``, or (1,) zeros without one."""
+        if self.tactile_slice is None:
+            return np.zeros(1)
+        a, b = self.tactile_slice
+        return np.asarray(vec, np.float64)[a:b].reshape(-1, 3).sum(0)
+
+    # ------------------------------------------------------------------------------------------------ acting
+    def episode_start(self, start: EpisodeStart | None = None, train: bool = True) -> None:
+        self._t = 0
+        self.bandit.episode_start(None, train)
+
+    def act(self, vec: np.ndarray, step: int, eval_mode: bool = False, scale: np.ndarray | None = None) -> np.ndarray:
+        """Zero until the read step; there the offset is chosen from the pads (``vec``'s tactile block); then held,
+        times the hold window (and ``scale``)."""
+        t = self._t
+        self._t += 1
+        if t < self.read_step:
+            return np.zeros(self.action_dim)
+        if self.bandit.held is None:
+            self.bandit.set_context(self.context(vec))
+        w = self.window[min(t, len(self.window) - 1)]
+        return self.bandit.act(vec, step, eval_mode, scale) * w
+
+    def observe(self, vec, executed, next_vec, scale, next_scale) -> None:
+        """Nothing per step: the payoff is the episode's return."""
+
+    def update(self, step: int) -> dict[str, float]:
+        return {}
+
+    def end_episode(self, rewards) -> dict[str, float]:
+        out = self.bandit.end_episode(rewards)
+        return {"finger_offset_norm": out["offset_norm"]}
+
+    # ------------------------------------------------------------------------------------------------- state
+    def state_dict(self) -> dict:
+        return {"bandit": self.bandit.state_dict(), "t": self._t}
+
+    def load_state_dict(self, s: dict) -> None:
+        self.bandit.load_state_dict(s["bandit"])
+        self._t = int(s["t"])
+
+    def policy_state(self) -> dict:
+        return copy.deepcopy({"obs_dim": self.obs_dim, "action_dim": self.action_dim,
+                              "config": self.config.to_dict(), "demo_touch": self.demo_touch.tolist(),
+                              "tactile_slice": None if self.tactile_slice is None else list(self.tactile_slice),
+                              "bandit": self.bandit.policy_state()})
+
+    @classmethod
+    def from_policy_state(cls, s: dict, device: str | None = None) -> "TouchOffsetAgent":
+        b = s["bandit"]
+        agent = cls(int(s["obs_dim"]), int(s["action_dim"]), TouchOffsetConfig(**s["config"]),
+                    mask=np.asarray(b["mask"]), seed=int(b["seed"]) - 11, demo_touch=np.asarray(s["demo_touch"]),
+                    tactile_slice=None if s["tactile_slice"] is None else tuple(s["tactile_slice"]))
+        agent.bandit = HeldOffsetAgent.from_policy_state(b, device)
+        return agent
+
+
+__all__ = ["HeldOffsetConfig", "TouchOffsetAgent", "hold_window"]

@@ -1,0 +1,49 @@
+"""Settings of the touch-offset learner (the measurements behind the defaults: docs/, not here)."""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+
+@dataclass(frozen=True)
+class TouchOffsetConfig:
+    """The touch-offset learner: a GP contextual bandit over one finger offset per episode, chosen from the pads.
+
+    Attributes:
+        touch_threshold: N; the demonstration holds the object while its pads' total normal force exceeds this.
+        read_delay: the offset is chosen this many control steps after the demonstration's first touch, from the
+            pads at that step (the object's weight has come onto the fingers).
+        ucb_beta, min_offset_length_scale, shift_prior, seed_episodes, candidates, fit_episodes: the GP bandit's
+            settings, as in :class:`tavi.learner.held_offset.HeldOffsetConfig` (shift kernel: the offset minus a
+            learned linear map of the context, pulled towards the best episodes' least-squares map).
+    """
+
+    touch_threshold: float = 0.5
+    read_delay: int = 3
+    ucb_beta: float = 1.5
+    min_offset_length_scale: float = 0.15
+    shift_prior: float = 20.0
+    seed_episodes: int = 20
+    candidates: int = 4096
+    fit_episodes: int = 150
+
+    def __post_init__(self):
+        for f in ("seed_episodes", "candidates", "fit_episodes"):
+            if getattr(self, f) < 1:
+                raise ValueError(f"touch_offset.{f} must be >= 1, got {getattr(self, f)}")
+        if self.read_delay < 0 or self.touch_threshold < 0 or self.ucb_beta < 0 or self.shift_prior < 0:
+            raise ValueError("touch_offset.read_delay, touch_threshold, ucb_beta and shift_prior must be >= 0")
+        if self.min_offset_length_scale <= 0:
+            raise ValueError(f"touch_offset.min_offset_length_scale must be > 0, got {self.min_offset_length_scale}")
+
+    def bandit(self):
+        """The GP bandit's settings (a :class:`~tavi.learner.held_offset.HeldOffsetConfig`, shift kernel)."""
+        from ..held_offset import HeldOffsetConfig
+
+        return HeldOffsetConfig(context="image_change", kernel="shift", ucb_beta=self.ucb_beta,
+                                min_offset_length_scale=self.min_offset_length_scale, shift_prior=self.shift_prior,
+                                seed_episodes=self.seed_episodes, relative_box=0.0, candidates=self.candidates,
+                                fit_episodes=self.fit_episodes)
+
+    def to_dict(self) -> dict:
+        return asdict(self)
