@@ -5,9 +5,11 @@ task's full placement ranges), on the regime's 10 fixed evaluation conditions:
 
 * open-loop replay of the demonstration (recorded at the nominal placement and physics);
 * the privileged expert (knows the hidden physics; ``tavi.tasks.touch.PrivilegedExpertPolicy``);
-* a scripted tactile feedback law (``TactileGripReflex``; reads ``obs["tactile"]`` only) and a proprioceptive
-  load law (``ThumbLoadLaw``; reads ``obs["hand_joints"]``; its mass fit is made on 24 training conditions drawn
-  with seed 1000, never on the evaluation conditions);
+* a scripted tactile feedback law (reads ``obs["tactile"]`` only): the task's own ``tactile_law`` (peg insertion:
+  ``TactileLoadLaw``, sponge flipping: ``TactileLoadSqueeze``; fitted on training conditions drawn with seed 1000,
+  never on the evaluation conditions), else ``TactileGripReflex``; and a proprioceptive load law (``ThumbLoadLaw``;
+  reads ``obs["hand_joints"]``; its mass fit is made on 24 training conditions of seed 1000);
+* on 20 random conditions (seed 100): open-loop replay, the privileged expert and the tactile law;
 * (physics regime) the best constant residual on the paper's finger dims: a grid of offsets, no feedback;
 * whether the first image tells the conditions apart (pixel-identical at the same placement, whatever the physics);
 * proprioceptive leaks: how far ``hand_joints`` / ``arm_pose`` differ between the lightest and the heaviest
@@ -222,7 +224,13 @@ def run(task: str, variations, levels, squeeze_levels) -> dict:
         direction = grip_direction(env.task)
         task_law = getattr(env.task, "tactile_law", None)  # a task's own scripted tactile law, if it has one
         if task_law is not None:
-            r["tactile_law"] = _counts(evaluate(env, task_law(env, base), placements="eval")[0])
+            law = task_law(env, base)
+            r["tactile_law"] = _counts(evaluate(env, law, placements="eval")[0])
+            r["tactile_law_random20"] = _counts(evaluate(env, law, placements="random", episodes=20, seed=100)[0])
+            r["privileged_expert_random20"] = _counts(evaluate(env, PrivilegedExpertPolicy(env), placements="random",
+                                                               episodes=20, seed=100)[0])
+            r["openloop_random20"] = _counts(evaluate(env, OpenLoopPolicy(base), placements="random", episodes=20,
+                                                      seed=100)[0])
         elif direction is not None:
             r["tactile_law"] = _counts(evaluate(env, TactileGripReflex(base, direction), placements="eval")[0])
         if hasattr(env.task, "grip_offsets"):
@@ -243,10 +251,11 @@ def run(task: str, variations, levels, squeeze_levels) -> dict:
 
 
 def calibrate(task: str, masses=(0.03, 0.1, 0.2, 0.4), frictions=(0.7, 0.85, 1.0),
-              squeezes=tuple(np.round(np.arange(-0.1, 0.36, 0.05), 3))) -> list[dict]:
+              squeezes=tuple(np.round(np.arange(-0.1, 0.36, 0.05), 3)), carry_from: int = 48) -> list[dict]:
     """The grid behind a task's squeeze fit (e.g. tavi.tasks.peg_insertion._SQUEEZE_FIT): the expert's plan with a
-    given squeeze at the nominal placement, unbreakable objects; success and the largest sustained grip (N). A task
-    may give its own grid as ``calibration_grid`` = (masses, frictions, squeezes)."""
+    given squeeze at the nominal placement, unbreakable objects; success, the largest sustained grip (N) before
+    step ``carry_from`` (the closing) and from it on (carrying). A task may give its own grid as
+    ``calibration_grid`` = (masses, frictions, squeezes)."""
     from tavi.envs import TaviEnv
     from tavi.envs.scene import CONTROL_HZ
     from tavi.tasks import Condition, Physics
@@ -258,30 +267,36 @@ def calibrate(task: str, masses=(0.03, 0.1, 0.2, 0.4), frictions=(0.7, 0.85, 1.0
         for sq in squeezes:
             obs, info = env.reset(seed=0, options={"condition": Condition(env.config.nominal, Physics(m, mu))})
             plan = env.task._plan(info["placement"], float(sq))
-            grip = 0.0
+            grip = np.zeros(env.config.episode_length)
             for t in range(env.config.episode_length):
                 obs, _, _, _, info = env.step(plan.action((t + 1) / CONTROL_HZ))
-                grip = max(grip, env.grip_force)
+                grip[t] = env.grip_force
             rows.append({"mass": m, "friction": mu, "squeeze": float(sq), "success": bool(info["success"]),
-                         "max_grip_N": round(grip, 2)})
+                         "max_grip_N": round(float(grip.max()), 2),
+                         "closing_grip_N": round(float(grip[:carry_from].max()), 2),
+                         "carrying_grip_N": round(float(grip[carry_from:].max()), 2)})
         row = [r for r in rows if r["mass"] == m and r["friction"] == mu]
         print(f"m {m:.2f} kg, mu {mu:.2f}, m g/mu {m * 9.81 / mu:4.2f} N: "
-              + " ".join(f"{'S' if r['success'] else '-'}{r['max_grip_N']:4.1f}" for r in row), flush=True)
+              + " ".join(f"{'S' if r['success'] else '-'}{r['closing_grip_N']:4.1f}/{r['carrying_grip_N']:4.1f}"
+                         for r in row), flush=True)
     return rows
 
 
 def markdown(res: dict) -> str:
+    def n(r, key):
+        return f"{r[key]['successes']}/{r[key]['episodes']}" if key in r else "-"
+
     lines = [f"### {res['task']} ({res['date']})", "",
-             "| regime | open-loop | privileged expert | best constant residual | tactile reflex | thumb-load law "
-             "| first image identical |",
-             "|---|---|---|---|---|---|---|"]
+             "| regime | open-loop | privileged expert | best constant residual | tactile law | proprioceptive "
+             "(servo-error) law | first image identical | open-loop / privileged / tactile law, 20 random |",
+             "|---|---|---|---|---|---|---|---|"]
     for v, r in res["regimes"].items():
         const = r.get("constant_residual", {}).get("best")
-        lines.append(f"| {v} | {r['openloop']['successes']}/10 | {r['privileged_expert']['successes']}/10 | "
-                     f"{'-' if const is None else str(const['successes']) + '/10'} | "
-                     f"{r['tactile_law']['successes'] if 'tactile_law' in r else '-'}/10 | "
-                     f"{r['thumb_load_law']['successes'] if 'thumb_load_law' in r else '-'}/10 | "
-                     f"{r['first_image']['identical']}/{r['first_image']['of']} |")
+        lines.append(f"| {v} | {n(r, 'openloop')} | {n(r, 'privileged_expert')} | "
+                     f"{'-' if const is None else str(const['successes']) + '/10'} | {n(r, 'tactile_law')} | "
+                     f"{n(r, 'thumb_load_law')} | {r['first_image']['identical']}/{r['first_image']['of']} | "
+                     f"{n(r, 'openloop_random20')} / {n(r, 'privileged_expert_random20')} / "
+                     f"{n(r, 'tactile_law_random20')} |")
     return "\n".join(lines)
 
 
