@@ -9,15 +9,18 @@ from tavi.envs.rollout import run_episode
 from tavi.learner.config import TrainConfig
 from tavi.learner.drqv2 import DrQv2Config
 from tavi.learner.held_offset import HeldOffsetConfig
+from tavi.learner.touch_offset import TouchOffsetConfig
 from tavi.learner.policy import load_policy
 from tavi.learner.trainer import train_tavi
 
 SMALL = DrQv2Config(seed_steps=60, ou_steps=60, batch_size=32, hidden_dim=32, feature_dim=16)
 HELD = HeldOffsetConfig(seed_episodes=1, candidates=256)
+TOUCH = TouchOffsetConfig(seed_episodes=1, candidates=256)
 
 
 def _cfg(enc, **kw):
-    kw = {"video_every": 0, "steps": 10_000, "learner": "drqv2", "drqv2": SMALL, "held_offset": HELD, **kw}
+    kw = {"video_every": 0, "steps": 10_000, "learner": "drqv2", "drqv2": SMALL, "held_offset": HELD,
+          "touch_offset": TOUCH, **kw}
     return TrainConfig(task="peg_insertion", image_encoder=enc, **kw)
 
 
@@ -45,7 +48,7 @@ def test_smoke_training_run_writes_a_loadable_run(image_encoder, tmp_path):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("learner", ["drqv2", "held_offset", "two_level"])
+@pytest.mark.parametrize("learner", ["drqv2", "held_offset", "two_level", "held_touch"])
 def test_loaded_policy_reproduces_the_trainers_evaluation_actions(image_encoder, tmp_path, learner):
     tr = train_tavi(_cfg(image_encoder, learner=learner), tmp_path / "run", progress=False, max_episodes=2)
     policy = load_policy(tmp_path / "run")  # policy.pt and the encoder only

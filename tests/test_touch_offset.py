@@ -1,0 +1,91 @@
+"""The touch-offset learner: one finger offset per episode, chosen from the pads at the demonstration's first touch
+plus a delay, held while the demonstration holds the object."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from tavi.learner.agent import EpisodeStart
+from tavi.learner.touch_offset import TouchOffsetAgent, TouchOffsetConfig, hold_window
+
+MASK = np.zeros(23)
+MASK[[1, 5, 9, 13]] = 1.0
+TOUCH = np.array([0.0] * 10 + [2.0] * 20 + [0.0] * 5)  # the demo touches from step 10 to 29
+CFG = TouchOffsetConfig(seed_episodes=3, candidates=128, read_delay=3)
+
+
+def _agent(tactile_slice=(10, 55)):
+    return TouchOffsetAgent(60, 23, CFG, mask=MASK, seed=0, demo_touch=TOUCH, tactile_slice=tactile_slice)
+
+
+def test_hold_window_spans_the_demonstrations_touch_from_the_read_step():
+    read, w = hold_window(TOUCH, 0.5, 3)
+    assert read == 13 and w[:13].sum() == 0 and w[13:30].all() and w[30:].sum() == 0
+    with pytest.raises(ValueError, match="touch"):
+        hold_window(np.zeros(10), 0.5, 3)
+
+
+def _episode(agent, vec_at_read, train=True):
+    agent.episode_start(EpisodeStart({}, np.zeros(60)), train)
+    out = []
+    for t in range(len(TOUCH)):
+        vec = vec_at_read if t == agent.read_step else np.full(60, 7.0)  # only the read step's pads count
+        out.append(agent.act(vec, t, eval_mode=not train))
+    return np.array(out)
+
+
+def test_offset_is_zero_outside_the_window_held_inside_and_on_the_hand_dims_only():
+    agent = _agent()
+    acts = _episode(agent, np.zeros(60))
+    assert np.all(acts[:agent.read_step] == 0) and np.all(acts[30:] == 0)
+    held = acts[agent.read_step:30]
+    assert np.abs(held).max() > 0 and np.all(held == held[0])
+    assert np.all(held[:, MASK == 0] == 0)
+
+
+def test_the_context_is_the_pads_at_the_read_step():
+    agent = _agent()
+    vec = np.zeros(60)
+    vec[10:55] = np.tile([1.0, -2.0, 3.0], 15)
+    np.testing.assert_allclose(agent.context(vec), [15.0, -30.0, 45.0])
+    # without a tactile input the context is empty: one offset for all (the AVI ablation of this learner)
+    assert _agent(tactile_slice=None).context(vec).tolist() == [0.0]
+
+
+@pytest.mark.slow
+def test_the_bandit_learns_which_offset_pays_for_which_feel():
+    """Payoff: the squeeze offset on dim 5 should equal the felt load (context); after enough episodes the
+    greedy offset follows the load."""
+    agent = TouchOffsetAgent(60, 23, TouchOffsetConfig(seed_episodes=10, candidates=1024), mask=MASK, seed=1,
+                             demo_touch=TOUCH, tactile_slice=(10, 55))
+    rng = np.random.default_rng(0)
+    for _ in range(40):
+        load = rng.uniform(-0.8, 0.8)
+        vec = np.zeros(60)
+        vec[12] = load * 15  # one pad's normal force (z) carries the load
+        acts = _episode(agent, vec)
+        chosen = acts[agent.read_step, 5]
+        agent.end_episode(np.array([-(chosen - load) ** 2]))
+    for load in (-0.6, 0.0, 0.6):
+        vec = np.zeros(60)
+        vec[12] = load * 15
+        got = _episode(agent, vec, train=False)[agent.read_step, 5]
+        assert abs(got - load) < 0.3, (load, got)
+
+
+def test_state_and_policy_round_trip():
+    agent = _agent()
+    for k in range(4):
+        vec = np.zeros(60)
+        vec[12] = k
+        _episode(agent, vec)
+        agent.end_episode(np.array([float(-k)]))
+    clone = _agent()
+    clone.load_state_dict(agent.state_dict())
+    acting = TouchOffsetAgent.from_policy_state(agent.policy_state())
+    vec = np.zeros(60)
+    vec[12] = 1.5
+    a = _episode(agent, vec, train=False)
+    np.testing.assert_array_equal(a, _episode(clone, vec, train=False))
+    np.testing.assert_array_equal(a, _episode(acting, vec, train=False))
