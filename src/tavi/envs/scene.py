@@ -48,7 +48,7 @@ def build_scene_xml(task: Task, camera: CameraConfig | None = None, hand: HandCo
   </worldbody>
   <contact>{h.contact}</contact>
   <equality>{h.equality}</equality>
-  <actuator>{h.actuator}</actuator>
+  <actuator>{h.actuator}{task.actuators_xml()}</actuator>
   <sensor>{h.sensor}</sensor>
 </mujoco>"""
 

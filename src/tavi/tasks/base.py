@@ -269,6 +269,12 @@ class Task(abc.ABC):
         ``physics`` (privileged too) the plan may adapt its grip to the object; without it, it grips for the
         nominal physics (the demonstration)."""
 
+    def actuators_xml(self) -> str:
+        """MJCF ``<actuator>`` content of the task's own actuators (e.g. an ``adhesion`` between stacked objects),
+        placed after the hand's 16 servos; the environment drives only those, so a task sets its actuators'
+        controls in :meth:`place_objects`. Default: none."""
+        return ""
+
     # ------------------------------------------------------------------------------------------ progress
     def progress(self, model, data) -> Callable[[], float]:
         """Called right after a reset: returns a function of the current state giving the task's progress in

@@ -1,0 +1,245 @@
+"""Bowl unstacking (paper §IV-A): lift the top bowl off a stack of two and set it down on the table beside it.
+
+The bowls are concave, so each is built from convex pieces: a square foot, a floor and a ring of tilted wall
+slabs. The top bowl stands in the lower bowl on its foot, and the two cling: a light adhesion between the lower
+bowl's floor and whatever rests on it (a MuJoCo ``adhesion`` actuator, a stand-in for the suction and friction of
+nested real bowls) holds the top bowl down with :data:`CLING` newtons, so lifting it needs a pinch whose friction
+carries its weight plus the cling. The pads feel that load as shear.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .._mujoco import mujoco
+from .base import GRAVITY, ExpertPlan, Physics, PhysicsRange, Placement, PlacementRange, Task, TaskConfig
+from .camera import CameraConfig
+from .common import ring_offsets, touches_hand
+from .geometry import mat_to_quat, rot_z, wrist_pose_for_grasp
+from .registry import register_task
+
+# ---------------------------------------------------------------------------------------------- the bowls
+#: Outer radius (m) of the wall at its foot and at the rim, the flared wall's height, the rim collar's height (a
+#: vertical band at the top, where the bowl is gripped) and the wall's thickness, slabs per ring.
+R_FOOT = 0.025
+R_RIM = 0.036
+WALL_HEIGHT = 0.024
+COLLAR_HEIGHT = 0.016
+WALL_THICKNESS = 0.004
+N_SLABS = 12
+#: Foot (a square box, half side and height) and floor thickness (m). A bowl's frame is at the bottom of its foot.
+FOOT_HALF = 0.016
+FOOT_HEIGHT = 0.024
+FLOOR_HALF = 0.017
+FLOOR_THICKNESS = 0.006
+#: Height of the top bowl's frame above the lower bowl's: it stands on its foot on the lower bowl's floor.
+STACK_OFFSET = FOOT_HEIGHT + FLOOR_THICKNESS
+RIM_HEIGHT = FOOT_HEIGHT + WALL_HEIGHT + COLLAR_HEIGHT  # rim above a bowl's frame
+LOWER_MASS = 0.3
+#: N; the adhesion that holds the top bowl on the lower bowl's floor (acts within 3 mm of contact).
+CLING = 1.5
+#: m; the adhesion acts on contacts within this distance of the floor. MuJoCo makes a contact active within its
+#: margin (the geom's ``gap`` did not change that here), so the floor's collision box is this much thinner than
+#: the floor and the top bowl rests at :data:`STACK_OFFSET`.
+CLING_MARGIN = 0.002
+_SLOPE = np.arctan2(R_RIM - R_FOOT, WALL_HEIGHT)  # the wall's angle from vertical (rad)
+
+TOP_RGBA = "0.25 0.55 0.85 1"
+LOWER_RGBA = "0.9 0.9 0.85 1"
+
+
+def _bowl_geoms(prefix: str, rgba: str, mass: float, priority: int, floor_body: str | None = None) -> str:
+    """Geoms of one bowl (in its frame); with ``floor_body`` the floor is a welded child body of that name.
+    ``priority``: contact priority (the higher one's friction is that of a contact)."""
+    slab_len = WALL_HEIGHT / np.cos(_SLOPE)
+    half_chord = R_RIM * np.tan(np.pi / N_SLABS) + 0.001
+    slab_mass = 0.3 * mass / N_SLABS
+    common = f'friction="1 0.01 0.001" condim="4" priority="{priority}"'
+    parts = [
+        f'<geom name="{prefix}_foot" type="box" size="{FOOT_HALF} {FOOT_HALF} {FOOT_HEIGHT / 2}" '
+        f'pos="0 0 {FOOT_HEIGHT / 2}" mass="{0.2 * mass:.5f}" rgba="{rgba}" {common}/>'
+    ]
+    for k in range(N_SLABS):
+        a = 2 * np.pi * k / N_SLABS
+        r_c = R_RIM - WALL_THICKNESS / 2
+        parts.append(
+            f'<geom name="{prefix}_collar{k}" type="box" size="{WALL_THICKNESS / 2} {half_chord:.5f} {COLLAR_HEIGHT / 2}" '
+            f'pos="{r_c * np.cos(a):.5f} {r_c * np.sin(a):.5f} {FOOT_HEIGHT + WALL_HEIGHT + COLLAR_HEIGHT / 2:.5f}" '
+            f'euler="0 0 {a:.5f}" mass="{0.3 * mass / N_SLABS:.5f}" rgba="{rgba}" {common}/>'
+        )
+        r_mid = (R_FOOT + R_RIM) / 2 - WALL_THICKNESS / 2 / np.cos(_SLOPE)
+        R = rot_z(a) @ np.array([[np.cos(_SLOPE), 0, np.sin(_SLOPE)], [0, 1, 0], [-np.sin(_SLOPE), 0, np.cos(_SLOPE)]])
+        q = mat_to_quat(R)
+        pos = (r_mid * np.cos(a), r_mid * np.sin(a), FOOT_HEIGHT + WALL_HEIGHT / 2)
+        parts.append(
+            f'<geom name="{prefix}_wall{k}" type="box" size="{WALL_THICKNESS / 2} {half_chord:.5f} {slab_len / 2:.5f}" '
+            f'pos="{pos[0]:.5f} {pos[1]:.5f} {pos[2]:.5f}" quat="{q[0]:.6f} {q[1]:.6f} {q[2]:.6f} {q[3]:.6f}" '
+            f'mass="{slab_mass:.5f}" rgba="{rgba}" {common}/>'
+        )
+    thick = FLOOR_THICKNESS - (CLING_MARGIN if floor_body else 0.0)
+    floor = (
+        f'<geom name="{prefix}_floor" type="box" size="{FLOOR_HALF} {FLOOR_HALF} {thick / 2:.5f}" '
+        f'pos="0 0 {FOOT_HEIGHT + thick / 2:.5f}" mass="{0.2 * mass:.5f}" rgba="{rgba}" {common}'
+    )
+    disk = (f'<geom type="cylinder" size="{R_FOOT - 0.002} {FLOOR_THICKNESS / 2 - 0.0005}" '
+            f'pos="0 0 {FOOT_HEIGHT + FLOOR_THICKNESS / 2}" contype="0" conaffinity="0" mass="0" rgba="{rgba}"/>')
+    if floor_body is None:
+        parts.append(floor + "/>")
+        parts.append(disk)
+    else:
+        parts.append(f'<body name="{floor_body}">{floor} margin="{CLING_MARGIN}"/>{disk}</body>')
+    return "".join(parts)
+
+
+# ---------------------------------------------------------------------------------------------- the expert
+# A two-finger pinch of the top bowl's near (−x) wall: the middle fingertip inside, the thumb tip outside, above
+# the lower bowl's rim; index and ring finger stay straight, clear above the rim.
+_STRAIGHT = [0.0, 0.0, 0.0, 0.0]
+_MIDDLE_OPEN = [0.0, 0.9, 0.2, 0.3]
+_MIDDLE_TOUCH = [0.0, 1.12, 0.2, 0.3]
+_THUMB_OPEN = [1.396, 1.0, 0.3, 0.2]  # back and low: clear of the rim while the hand comes down
+_THUMB = [1.396, 1.0, 0.6, 0.2]  # against the collar: the backstop the middle finger presses the bowl onto
+OPEN = np.array(_STRAIGHT + _MIDDLE_OPEN + _STRAIGHT + _THUMB_OPEN)
+BACKSTOP = np.array(_STRAIGHT + _MIDDLE_OPEN + _STRAIGHT + _THUMB)
+#: The squeeze direction in joint space (16,): the middle MCP (dim 5) presses the bowl onto the thumb.
+SQUEEZE_DIRECTION = np.zeros(16)
+SQUEEZE_DIRECTION[5] = 1.0
+GRASP_POINT = np.array([0.112, 0.0, 0.008])  # palm frame: midway between the middle and thumb tips
+GRASP_HEIGHT = STACK_OFFSET + RIM_HEIGHT - 0.008  # world z of the pinch on the top bowl's collar
+TEST_LIFT = 0.012
+CARRY_HEIGHT = 0.16
+PLACE_SHIFT = (0.0, 0.125)  # where the bowl is set down, from the stack (m)
+RETRACT_HEIGHT = 0.34
+NOMINAL_SQUEEZE = 0.0
+
+
+def closed_pose(squeeze: float = NOMINAL_SQUEEZE) -> np.ndarray:
+    """The pinch across the collar: the middle finger ``squeeze`` rad past where it touches the bowl."""
+    return np.array(_STRAIGHT + _MIDDLE_TOUCH + _STRAIGHT + _THUMB) + squeeze * SQUEEZE_DIRECTION
+
+
+class BowlUnstacking(Task):
+    grip_direction = SQUEEZE_DIRECTION
+
+    def objects_xml(self) -> str:
+        return (
+            f'<body name="lower_bowl"><freejoint name="lower_bowl"/>'
+            f'{_bowl_geoms("lower", LOWER_RGBA, LOWER_MASS, 1, floor_body="lower_floor")}</body>'
+            f'<body name="bowl"><freejoint name="bowl"/>'
+            f'{_bowl_geoms("bowl", TOP_RGBA, 0.1, 2)}</body>'
+        )
+
+    def actuators_xml(self) -> str:
+        return f'<adhesion name="cling" body="lower_floor" ctrlrange="0 1" gain="{CLING}"/>'
+
+    def _adr(self, model, joint: str) -> int:
+        return int(model.jnt_qposadr[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, joint)])
+
+    def place_objects(self, model, data, placement: Placement) -> None:
+        q = (np.cos(placement.yaw / 2), 0.0, 0.0, np.sin(placement.yaw / 2))
+        for joint, z in (("lower_bowl", 0.0), ("bowl", STACK_OFFSET)):
+            a = self._adr(model, joint)
+            data.qpos[a : a + 3] = (placement.x, placement.y, z)
+            data.qpos[a + 3 : a + 7] = q
+        data.ctrl[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_ACTUATOR, "cling")] = 1.0
+
+    def success(self, model, data) -> bool:
+        top = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, "bowl")
+        low = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, "lower_bowl")
+        p, pl = data.xpos[top], data.xpos[low]
+        upright = data.xmat[top].reshape(3, 3)[2, 2] > 0.9
+        on_table = abs(p[2]) < 0.005
+        apart = np.hypot(p[0] - pl[0], p[1] - pl[1]) > 2 * R_RIM
+        return bool(upright and on_table and apart and not touches_hand(model, data, top))
+
+    def expert(self, placement: Placement, physics: Physics | None = None) -> ExpertPlan:
+        """Reach over the top bowl's near rim, put the thumb outside its wall and the middle finger inside, squeeze,
+        lift (slowly at first: the cling lets go), carry it beside the stack, set it down, let go and retract.
+
+        The squeeze is :func:`squeeze_for` the nominal physics with :data:`DEMO_MARGIN` (the demonstration's), or
+        with ``physics`` the one for that bowl (privileged)."""
+        sq = squeeze_for(self.config.nominal_physics, DEMO_MARGIN) if physics is None else squeeze_for(physics)
+        return self._plan(placement, sq)
+
+    def _plan(self, placement: Placement, sq: float) -> ExpertPlan:
+        closed = closed_pose(sq)
+        g = (placement.x, placement.y)
+        t = (g[0] + PLACE_SHIFT[0], g[1] + PLACE_SHIFT[1])
+        place_z = GRASP_HEIGHT - STACK_OFFSET + 0.003
+        home = np.asarray(self.config.home_arm)
+        keys = [
+            (0.0, OPEN, None),
+            (0.8, OPEN, (*g, GRASP_HEIGHT + 0.10)),
+            (2.0, OPEN, (*g, GRASP_HEIGHT)),
+            (2.6, BACKSTOP, (*g, GRASP_HEIGHT)),
+            (3.6, closed, (*g, GRASP_HEIGHT)),
+            (4.4, closed, (*g, GRASP_HEIGHT + TEST_LIFT)),
+            (5.2, closed, (*g, CARRY_HEIGHT)),
+            (6.4, closed, (*t, CARRY_HEIGHT)),
+            (7.2, closed, (*t, place_z)),
+            (7.8, OPEN, (*t, place_z)),
+            (8.6, OPEN, (*t, RETRACT_HEIGHT)),
+        ]
+        times = np.array([k[0] for k in keys])
+        actions = np.array(
+            [np.concatenate([j, home if c is None else wrist_pose_for_grasp(c, GRASP_POINT)]) for _, j, c in keys]
+        )
+        return ExpertPlan(times, actions)
+
+
+#: The least squeeze (rad) that lifts the top bowl, s = a + b · (m g + cling) / μ (a fit to the calibration grid
+#: of docs/tasks.md: 60-300 g, μ 0.6-1.0), and the privileged expert's margin above it.
+_SQUEEZE_FIT = (-0.08, 0.045)
+SQUEEZE_MARGIN = 0.03
+#: The demonstrator squeezes just enough for the nominal bowl: a smaller margin than the privileged expert's.
+DEMO_MARGIN = 0.01
+
+
+def load(physics: Physics) -> float:
+    """N; what the pinch's friction must carry, divided by the friction coefficient: (m g + cling) / μ."""
+    return (physics.mass * GRAVITY + CLING) / physics.friction
+
+
+def squeeze_for(physics: Physics, margin: float = SQUEEZE_MARGIN) -> float:
+    """The privileged expert's squeeze (rad) for a bowl: ``margin`` above the least that lifts it."""
+    a, b = _SQUEEZE_FIT
+    return float(a + b * load(physics) + margin)
+
+
+@dataclass(frozen=True)
+class ClingPhysicsRange(PhysicsRange):
+    """:class:`PhysicsRange` whose grip counts the cling: ``grip = grip_base + grip_slope · (m g + cling) / μ``."""
+
+    cling: float = CLING
+
+    def make(self, mass: float, friction: float) -> Physics:
+        grip = self.grip_base + self.grip_slope * (mass * GRAVITY + self.cling) / friction
+        return Physics(mass, friction, grip, self.break_factor * grip)
+
+
+NOMINAL = Placement(0.06, -0.03, 0.0)
+#: Hidden physics of the top bowl: 60-300 g (log-uniform), friction 0.6-1.0 (its geoms have the contact priority,
+#: so this is also the bowl-on-bowl friction); the pinch needs about (m g + cling) / μ of grip (calibration), and
+#: the bowl cracks above 1.9 × that.
+PHYSICS = ClingPhysicsRange(mass=(0.06, 0.3), friction=(0.6, 1.0), grip_base=0.0, grip_slope=1.0, break_factor=1.9)
+CONFIG = TaskConfig(
+    name="bowl_unstacking",
+    description="Lift the top bowl off a stack of two bowls and set it down on the table beside the stack.",
+    episode_length=95,
+    nominal=NOMINAL,
+    train_placements=PlacementRange(dx=(-0.04, 0.04), dy=(-0.04, 0.04), min_offset=0.015),
+    eval_placements=tuple(Placement(NOMINAL.x + dx, NOMINAL.y + dy, 0.0) for dx, dy, _ in ring_offsets((0.025, 0.04))),
+    residual_dims=(12, 16, 17),
+    hand_offset_scale=0.3,
+    arm_offset_scale=0.04,
+    object_height=RIM_HEIGHT + STACK_OFFSET,
+    object_body="bowl",
+    nominal_physics=PHYSICS.make(0.06, 1.0),
+    physics_range=PHYSICS,
+    home_joints=tuple(OPEN),
+    home_arm=tuple(wrist_pose_for_grasp((NOMINAL.x, NOMINAL.y, GRASP_HEIGHT + 0.15), GRASP_POINT)),
+)
+
+register_task(CONFIG)(BowlUnstacking)
