@@ -238,6 +238,9 @@ CONFIG = TaskConfig(
     object_body="bowl",
     nominal_physics=PHYSICS.make(0.06, 1.0),
     physics_range=PHYSICS,
+    # Framed on the stack and the place beside it: both stay in view over the placement range; the hand starts at
+    # the top edge of the view and leaves it at the end.
+    camera=CameraConfig(pos=(0.30, -0.22, 0.30), target=(0.05, 0.04, 0.02), fovy=40.0),
     home_joints=tuple(OPEN),
     home_arm=tuple(wrist_pose_for_grasp((NOMINAL.x, NOMINAL.y, GRASP_HEIGHT + 0.15), GRASP_POINT)),
 )
