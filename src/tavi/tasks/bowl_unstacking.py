@@ -231,7 +231,11 @@ CONFIG = TaskConfig(
     nominal=NOMINAL,
     train_placements=PlacementRange(dx=(-0.04, 0.04), dy=(-0.04, 0.04), min_offset=0.015),
     eval_placements=tuple(Placement(NOMINAL.x + dx, NOMINAL.y + dy, 0.0) for dx, dy, _ in ring_offsets((0.025, 0.04))),
-    residual_dims=(12, 16, 17),
+    # The paper learns the arm's side-to-side offset and the thumb base joint: here the wrist's y (17) and x (16:
+    # the stack moves by up to 4 cm in both), the thumb's j1 (13, the base flexion, as peg insertion reads "base
+    # joints") and the middle finger's MCP (5), the joint that squeezes this pinch (the thumb is its backstop;
+    # the thumb's j0 sits at its limit in this pose, so it can hardly add grip).
+    residual_dims=(5, 13, 16, 17),
     hand_offset_scale=0.3,
     arm_offset_scale=0.04,
     object_height=RIM_HEIGHT + STACK_OFFSET,
