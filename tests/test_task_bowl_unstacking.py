@@ -28,6 +28,15 @@ def _set_top(env, pos, quat=(1.0, 0.0, 0.0, 0.0)):
     env.data.qpos[a + 3 : a + 7] = quat
     mujoco.mj_forward(env.model, env.data)
 
+def test_the_cling_is_a_task_actuator_the_policy_does_not_drive(env):
+    """The adhesion is the scene's 17th actuator (Task.actuators_xml); the action space stays the hand's and arm's."""
+    assert env.model.nu == 17 and env.action_space.shape == (23,)
+    env.reset(seed=0, options={"placement": env.config.nominal})
+    assert env.data.ctrl[16] == 1.0
+    env.step(env.target)
+    assert env.data.ctrl[16] == 1.0
+
+
 def test_stack_rests_still_for_ten_seconds(env):
     env.reset(seed=0, options={"placement": env.config.nominal})
     top, low = _body(env, "bowl"), _body(env, "lower_bowl")
