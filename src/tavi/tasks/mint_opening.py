@@ -26,8 +26,8 @@ BASE_HALF = (0.02, 0.032, 0.015)
 #: Lid: depth from the hinge to the lip (m; it overhangs the base's front by LIP), thickness.
 LIP = 0.010
 LID_DEPTH = 2 * BASE_HALF[0] + LIP
-LID_THICKNESS = 0.003
-LID_MASS = 0.01
+LID_THICKNESS = 0.006
+LID_MASS = 0.03
 #: N m; dry friction of the hinge: the lid stays open where it is left.
 HINGE_FRICTION = 0.04
 LID_RANGE = (0.0, 2.0)  # rad
