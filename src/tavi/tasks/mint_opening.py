@@ -29,7 +29,7 @@ LID_DEPTH = 2 * BASE_HALF[0] + LIP
 LID_THICKNESS = 0.006
 LID_MASS = 0.03
 #: N m; dry friction of the hinge: the lid stays open where it is left.
-HINGE_FRICTION = 0.04
+HINGE_FRICTION = 0.07
 LID_RANGE = (0.0, 2.0)  # rad
 OPEN_ANGLE = 0.5  # rad; success: the lid at least this far open
 
@@ -48,7 +48,7 @@ class MintOpening(Task):
             f'mass="0" rgba="0.95 0.95 0.95 1"/>'
             f'<body name="mint_lid" pos="{hx} 0 {2 * hz}">'
             f'<joint name="mint_hinge" type="hinge" axis="0 1 0" range="{LID_RANGE[0]} {LID_RANGE[1]}" '
-            f'frictionloss="{HINGE_FRICTION}" damping="0.002" armature="0.0001"/>'
+            f'frictionloss="{HINGE_FRICTION}" damping="0.002" armature="0.0001" solreffriction="0.004 1" solimpfriction="0.99 0.999 0.001"/>'
             f'<geom name="mint_lid_geom" type="box" size="{LID_DEPTH / 2} {hy - 0.002} {LID_THICKNESS / 2}" '
             f'pos="{-LID_DEPTH / 2} 0 {LID_THICKNESS / 2}" mass="{LID_MASS}" rgba="{LID_RGBA}" {common}/>'
             f'</body></body>'
@@ -147,10 +147,10 @@ def held_pose(squeeze: float = NOMINAL_SQUEEZE) -> np.ndarray:
 
 #: The least squeeze (rad) that holds the box down while the lid opens, s = max(lo, a − b · m g μ): a light,
 #: slippery box needs the firmest hold (a fit to the calibration grid of docs/tasks.md: 20-120 g, μ 0.5-1.0).
-_SQUEEZE_FIT = (-0.005, 0.08, -0.05)
+_SQUEEZE_FIT = (0.005, 0.08, -0.045)
 SQUEEZE_MARGIN = 0.03
 #: The demonstrator holds just firmly enough for the nominal box: a smaller margin than the privileged expert's.
-DEMO_MARGIN = 0.0
+DEMO_MARGIN = 0.01
 
 
 def squeeze_for(physics: Physics, margin: float = SQUEEZE_MARGIN) -> float:
