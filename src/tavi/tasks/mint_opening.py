@@ -68,6 +68,7 @@ class MintOpening(Task):
         return float(data.qpos[self._adr(model, "mint_hinge")])
 
     def success(self, model, data) -> bool:
+        """The lid open past :data:`OPEN_ANGLE`, the base flat (tipped < 11°) on the table, the hand off both."""
         box = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, "mint_box")
         lid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, "mint_lid")
         flat = data.xmat[box].reshape(3, 3)[2, 2] > 0.98
@@ -141,7 +142,8 @@ NOMINAL_SQUEEZE = 0.0
 
 
 def held_pose(squeeze: float = NOMINAL_SQUEEZE) -> np.ndarray:
-    """Thumb at the near end, middle fingertip ``squeeze`` rad past where it touches the far end, index hooked."""
+    """Thumb under the lip; index and ring fingertips each ``squeeze`` rad (abduction) past where they touch the
+    base's ±y faces."""
     return np.array(_INDEX_TOUCH + _MIDDLE + _RING_TOUCH + _THUMB) + squeeze * SQUEEZE_DIRECTION
 
 
@@ -168,14 +170,15 @@ class HoldPhysicsRange(PhysicsRange):
         return Physics(mass, friction)
 
 
-#: Hidden physics of the box: 20-120 g (log-uniform), friction 0.5-1.0 (its geoms have the contact priority). The
+#: Hidden physics of the box's base (the lid is 30 g always): 20-120 g (log-uniform), friction 0.5-1.0 (base and lid
+#: geoms have the contact priority, but only the base's friction is set per episode). The
 #: demonstration is a heavy, grippy box, which the lid's lift does not move; a light, slippery one comes up with
 #: the lid unless the pinch holds it firmly.
 PHYSICS = HoldPhysicsRange(mass=(0.02, 0.12), friction=(0.5, 1.0))
 NOMINAL = Placement(0.06, -0.02, 0.0)
 CONFIG = TaskConfig(
     name="mint_opening",
-    description="Open the hinged lid of a mint box with the fingertips while thumb and middle finger hold it.",
+    description="Open the hinged lid of a mint box with the thumb while index and ring fingertips hold it down.",
     episode_length=95,
     nominal=NOMINAL,
     train_placements=PlacementRange(dx=(-0.04, 0.04), dy=(-0.04, 0.04), min_offset=0.015),
@@ -195,4 +198,6 @@ CONFIG = TaskConfig(
     home_arm=tuple(wrist_pose_for_grasp((NOMINAL.x + THUMB_X, NOMINAL.y, GRASP_HEIGHT + 0.15), GRASP_POINT)),
 )
 
+#: The joint-space direction (16,) in which the hold squeezes the box (touch checks).
+MintOpening.grip_direction = SQUEEZE_DIRECTION
 register_task(CONFIG)(MintOpening)
