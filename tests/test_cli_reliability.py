@@ -657,7 +657,11 @@ def test_import_tavi_registers_the_gymnasium_ids_without_torch():
                 "ids = [i for i in gymnasium.registry if i.startswith('tavi/')]\n"
                 "print(sorted(ids), 'torch' in sys.modules)")
     assert r.returncode == 0, r.stderr
-    assert r.stdout.strip() == "['tavi/PegInsertion-v0', 'tavi/SpongeFlipping-v0'] False", r.stdout
+    from tavi.tasks import TASK_NAMES, env_id
+
+    expected = sorted(env_id(n) for n in TASK_NAMES)  # every registered task, e.g. tavi/PegInsertion-v0
+    assert "tavi/PegInsertion-v0" in expected and "tavi/SpongeFlipping-v0" in expected
+    assert r.stdout.strip() == f"{expected} False", r.stdout
 
 
 @pytest.mark.slow
