@@ -89,3 +89,22 @@ def test_state_and_policy_round_trip():
     a = _episode(agent, vec, train=False)
     np.testing.assert_array_equal(a, _episode(clone, vec, train=False))
     np.testing.assert_array_equal(a, _episode(acting, vec, train=False))
+
+
+def test_grip_space_moves_one_squeeze_along_the_direction():
+    d = np.zeros(23)
+    d[5], d[13] = 1.0, -1.0
+    agent = TouchOffsetAgent(60, 23, CFG, mask=MASK, seed=0, demo_touch=TOUCH, tactile_slice=(10, 55), direction=d)
+    assert agent.mask[[5, 13]].all() and agent.mask.sum() == 2
+    acts = _episode(agent, np.zeros(60))
+    held = acts[agent.read_step]
+    assert held[5] == -held[13] and held[5] != 0 and np.all(held[[1, 9]] == 0)
+    acting = TouchOffsetAgent.from_policy_state(agent.policy_state())
+    agent.end_episode(np.array([-1.0]))
+    np.testing.assert_array_equal(_episode(TouchOffsetAgent.from_policy_state(agent.policy_state()), np.ones(60),
+                                           train=False), _episode(agent, np.ones(60), train=False))
+    with pytest.raises(ValueError, match="direction"):
+        bad = np.zeros(23)
+        bad[2] = 1.0  # off the mask
+        TouchOffsetAgent(60, 23, CFG, mask=MASK, demo_touch=TOUCH, direction=bad)
+    del acting

@@ -51,6 +51,7 @@ class LearnerSetup:
         demo_touch: (T,) the demonstration's total pad normal force (N) in the observation of each step, or None.
         tactile_slice: (start, stop) of the raw per-pad (x, y, z) force sums in the policy input, or None (no
             tactile input, or an encoded one).
+        grip_direction: (16,) the task's squeeze direction in joint space (``Task.grip_direction``), or None.
     """
 
     obs_dim: int
@@ -64,6 +65,7 @@ class LearnerSetup:
     reward_scale: "RewardScale | None" = None
     demo_touch: np.ndarray | None = None
     tactile_slice: tuple[int, int] | None = None
+    grip_direction: np.ndarray | None = None
 
 
 @runtime_checkable

@@ -44,8 +44,19 @@ def _touch_offset(cfg, setup: LearnerSetup, mask: np.ndarray) -> TouchOffsetAgen
     if "tactile" in cfg.inputs and setup.tactile_slice is None:
         raise ValueError("the touch_offset learner reads the raw per-pad forces of the policy input; it does not "
                          "work with a tactile encoder (drop --tactile-encoder)")
+    direction = None
+    if cfg.touch_offset.space == "grip":
+        if setup.grip_direction is None:
+            raise ValueError("touch_offset.space grip needs a task with a grip direction; use --touch-offset.space mask")
+        d = np.zeros(ACTION_DIM)
+        d[:16] = np.asarray(setup.grip_direction, np.float64)
+        d *= mask > 0
+        if not d.any():
+            raise ValueError("the task's grip direction moves none of the run's hand dims; use --touch-offset.space "
+                             "mask or set residual_dims")
+        direction = d / np.abs(d).max()
     return TouchOffsetAgent(setup.obs_dim, ACTION_DIM, cfg.touch_offset, mask=mask, seed=setup.seed,
-                            demo_touch=setup.demo_touch, tactile_slice=setup.tactile_slice)
+                            demo_touch=setup.demo_touch, tactile_slice=setup.tactile_slice, direction=direction)
 
 
 #: learner name -> (config, setup) -> agent. "drqv2": the paper's per-step residual on the run's whole offset mask;

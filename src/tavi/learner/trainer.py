@@ -180,7 +180,8 @@ class TaviTrainer:
                                   object_height=self.task.config.object_height,
                                   arm_offset_scale=self.task.config.arm_offset_scale, reward_scale=self.reward_scale,
                                   demo_touch=demo_touch(obs[:len(self.demo_actions)]),
-                                  tactile_slice=self._raw_tactile_slice(tactile_enc))
+                                  tactile_slice=self._raw_tactile_slice(tactile_enc),
+                                  grip_direction=getattr(self.task, "grip_direction", None))
         self.agent = make_agent(c, self.setup)
         self.place_rng = np.random.default_rng(c.seed + 2)  # training conditions (placement, hidden physics)
         self.episode, self.global_step, self.history = 0, 0, []

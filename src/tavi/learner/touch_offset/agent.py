@@ -11,8 +11,10 @@ context felt rather than seen:
 * **context**: the policy input's tactile block at that step (the per-pad x, y, z force sums, normalised), summed
   over the pads per axis (3,): total shear along the pads' x and y and total normal force, in normalised units.
   Without a tactile input (``--method avi``) the context is empty and the bandit learns one offset for all;
+* **what it moves**: with ``direction`` (the task's grip direction on the run's hand dims, ``Task.grip_direction``)
+  one number, the squeeze along it; without, one offset per hand dim of the run's mask;
 * **critic and acting**: the held-offset learner's GP bandit (:class:`~tavi.learner.held_offset.HeldOffsetAgent`,
-  shift kernel), on the run's hand dims, with the episode's OT return as payoff.
+  shift kernel) over that offset, with the episode's OT return as payoff.
 """
 
 from __future__ import annotations
@@ -49,11 +51,13 @@ class TouchOffsetAgent:
         demo_touch: (T,) the demonstration's total pad normal force per step (N).
         tactile_slice: (start, stop) of the policy input's tactile block (15 pads × x, y, z), or None (no tactile
             input: an empty context).
+        direction: (action_dim,) the squeeze direction in actor units, zero off ``mask`` (entries in [-1, 1]), or
+            None: one offset per dim of ``mask``.
     """
 
     def __init__(self, obs_dim: int, action_dim: int, config: TouchOffsetConfig = TouchOffsetConfig(),
                  mask: np.ndarray | None = None, seed: int = 0, demo_touch=None,
-                 tactile_slice: tuple[int, int] | None = None, device: str | None = None):
+                 tactile_slice: tuple[int, int] | None = None, direction=None, device: str | None = None):
         if demo_touch is None:
             raise ValueError("the touch_offset learner needs the demonstration's per-step pad forces")
         self.config = config
@@ -63,8 +67,20 @@ class TouchOffsetAgent:
         self.tactile_slice = None if tactile_slice is None else (int(tactile_slice[0]), int(tactile_slice[1]))
         if self.tactile_slice is not None and (self.tactile_slice[1] - self.tactile_slice[0]) % 3:
             raise ValueError(f"the tactile block {self.tactile_slice} is not per-pad (x, y, z) forces")
-        self.bandit = HeldOffsetAgent(obs_dim, action_dim, config.bandit(), mask=mask, seed=seed + 11, context=None)
-        self.mask = self.bandit.mask
+        mask = np.ones(action_dim) if mask is None else np.asarray(mask, np.float64)
+        self.direction = None
+        if direction is not None:
+            d = np.asarray(direction, np.float64).reshape(-1)
+            if d.shape != (action_dim,) or not np.any(d) or np.any(d[mask == 0]) or np.abs(d).max() > 1:
+                raise ValueError("the touch_offset learner's squeeze direction must be a nonzero (action_dim,) vector "
+                                 "in [-1, 1] on the offset mask's dims")
+            self.direction = d
+            self.mask = (d != 0).astype(np.float64)
+            self.bandit = HeldOffsetAgent(obs_dim, 1, config.bandit(), mask=np.ones(1), seed=seed + 11, context=None)
+        else:
+            self.mask = mask
+            self.bandit = HeldOffsetAgent(obs_dim, action_dim, config.bandit(), mask=mask, seed=seed + 11,
+                                          context=None)
         self._t = 0
 
     def context(self, vec: np.ndarray) -> np.ndarray:
@@ -89,7 +105,10 @@ class TouchOffsetAgent:
         if self.bandit.held is None:
             self.bandit.set_context(self.context(vec))
         w = self.window[min(t, len(self.window) - 1)]
-        return self.bandit.act(vec, step, eval_mode, scale) * w
+        if self.direction is None:
+            return self.bandit.act(vec, step, eval_mode, scale) * w
+        out = self.bandit.act(vec, step, eval_mode)[0] * self.direction * w
+        return out * (1.0 if scale is None else np.asarray(scale, dtype=np.float64))
 
     def observe(self, vec, executed, next_vec, scale, next_scale) -> None:
         """Nothing per step: the payoff is the episode's return."""
@@ -113,14 +132,16 @@ class TouchOffsetAgent:
         return copy.deepcopy({"obs_dim": self.obs_dim, "action_dim": self.action_dim,
                               "config": self.config.to_dict(), "demo_touch": self.demo_touch.tolist(),
                               "tactile_slice": None if self.tactile_slice is None else list(self.tactile_slice),
-                              "bandit": self.bandit.policy_state()})
+                              "direction": None if self.direction is None else self.direction.tolist(),
+                              "mask": self.mask.tolist(), "bandit": self.bandit.policy_state()})
 
     @classmethod
     def from_policy_state(cls, s: dict, device: str | None = None) -> "TouchOffsetAgent":
         b = s["bandit"]
         agent = cls(int(s["obs_dim"]), int(s["action_dim"]), TouchOffsetConfig(**s["config"]),
-                    mask=np.asarray(b["mask"]), seed=int(b["seed"]) - 11, demo_touch=np.asarray(s["demo_touch"]),
-                    tactile_slice=None if s["tactile_slice"] is None else tuple(s["tactile_slice"]))
+                    mask=np.asarray(s["mask"]), seed=int(b["seed"]) - 11, demo_touch=np.asarray(s["demo_touch"]),
+                    tactile_slice=None if s["tactile_slice"] is None else tuple(s["tactile_slice"]),
+                    direction=None if s["direction"] is None else np.asarray(s["direction"]))
         agent.bandit = HeldOffsetAgent.from_policy_state(b, device)
         return agent
 

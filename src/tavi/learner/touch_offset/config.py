@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass
+from typing import Literal
 
 
 @dataclass(frozen=True)
@@ -13,6 +14,8 @@ class TouchOffsetConfig:
         touch_threshold: N; the demonstration holds the object while its pads' total normal force exceeds this.
         read_delay: the offset is chosen this many control steps after the demonstration's first touch, from the
             pads at that step (the object's weight has come onto the fingers).
+        space: ``grip`` (one squeeze along the task's grip direction, ``Task.grip_direction``, on the run's hand
+            dims; the task must define one) or ``mask`` (one offset per hand dim of the run's mask).
         ucb_beta, min_offset_length_scale, shift_prior, seed_episodes, candidates, fit_episodes: the GP bandit's
             settings, as in :class:`tavi.learner.held_offset.HeldOffsetConfig` (shift kernel: the offset minus a
             learned linear map of the context, pulled towards the best episodes' least-squares map).
@@ -20,6 +23,7 @@ class TouchOffsetConfig:
 
     touch_threshold: float = 0.5
     read_delay: int = 3
+    space: Literal["grip", "mask"] = "grip"
     ucb_beta: float = 1.5
     min_offset_length_scale: float = 0.15
     shift_prior: float = 20.0
@@ -33,6 +37,8 @@ class TouchOffsetConfig:
                 raise ValueError(f"touch_offset.{f} must be >= 1, got {getattr(self, f)}")
         if self.read_delay < 0 or self.touch_threshold < 0 or self.ucb_beta < 0 or self.shift_prior < 0:
             raise ValueError("touch_offset.read_delay, touch_threshold, ucb_beta and shift_prior must be >= 0")
+        if self.space not in ("grip", "mask"):
+            raise ValueError(f"touch_offset.space must be grip or mask, got {self.space!r}")
         if self.min_offset_length_scale <= 0:
             raise ValueError(f"touch_offset.min_offset_length_scale must be > 0, got {self.min_offset_length_scale}")
 
