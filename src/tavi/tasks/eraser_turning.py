@@ -161,7 +161,7 @@ def squeeze_for(physics: Physics, margin: float = SQUEEZE_MARGIN) -> float:
     return float(a + b * physics.mass * GRAVITY / physics.friction + margin)
 
 
-PHYSICS = PhysicsRange(mass=(0.03, 0.25), friction=(0.4, 1.0), grip_base=3.0, grip_slope=1.0)
+PHYSICS = PhysicsRange(mass=(0.05, 0.35), friction=(0.35, 0.9), grip_base=3.0, grip_slope=1.0)
 NOMINAL = Placement(0.06, 0.0, 0.0)
 CONFIG = TaskConfig(
     name="eraser_turning",
@@ -179,7 +179,7 @@ CONFIG = TaskConfig(
     arm_offset_scale=0.04,
     object_height=ERASER_HALF[2],
     object_body="eraser",
-    nominal_physics=PHYSICS.make(0.04, 1.0),
+    nominal_physics=PHYSICS.make(0.05, 0.9),  # the demonstration: a light, grippy eraser
     physics_range=PHYSICS,
     jitter_eval_placements=tuple(
         Placement(NOMINAL.x + dx, NOMINAL.y + dy, 0.0) for dx, dy, _ in ring_offsets((0.002, 0.004))
