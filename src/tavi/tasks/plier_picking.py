@@ -1,0 +1,214 @@
+"""Plier picking (paper §IV-A): a pair of pliers lying open on the table must be picked up and held.
+
+The pliers are two links on a hinge (its axis normal to the table while they lie flat), kept open by a spring, as
+spring-loaded pliers are. The expert puts the thumb behind the far handle and pushes the near handle towards it
+with the index finger: the pinch closes the pliers against their spring and lifts them. A pinch away from the
+links' centre of mass lets the pliers swing in the fingers, so the placement of the fingers must be precise.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .._mujoco import mujoco
+from .base import GRAVITY, ExpertPlan, Physics, PhysicsRange, Placement, PlacementRange, Task, TaskConfig
+from .common import ring_offsets
+from .geometry import wrist_pose_for_grasp
+from .registry import register_task
+
+#: Handle of one link (half extents, m): length along the pliers' axis (local y), width across (x), thickness (z).
+HANDLE_HALF = (0.01, 0.045, 0.007)
+#: Jaw of one link (half extents, m), beyond the hinge.
+JAW_HALF = (0.006, 0.017, 0.006)
+#: Distance (m) from the pliers' axis to each handle's centre line when open at rest, and the hinge position
+#: (local y, m) relative to the handles' centres.
+HANDLE_OFFSET = 0.018
+HINGE_Y = 0.055
+#: Hinge: rest opening (rad; the spring's reference), spring stiffness (N m/rad), damping (N m s/rad).
+HINGE_REST = 0.0
+#: The hinge angle (rad) at which the handles meet: the pliers are closed.
+HINGE_CLOSED = -0.29
+HINGE_STIFFNESS = 0.3
+HINGE_DAMPING = 0.01
+PLIER_MASS = 0.08  # both links together, kg
+
+# Scripted expert: the eraser-turning pinch (thumb behind the far handle, index closing onto the near one).
+_REST = [0.0, 0.1, 0.1, 0.1]
+_INDEX_OPEN = [0.0, 0.2, 0.6, 0.3]
+#: The index finger where it touches the near handle of the closed pliers (its j1 measured at 0.74-0.78 rad).
+_INDEX_TOUCH = [0.0, 0.75, 1.3, 0.97]
+_THUMB_OPEN = [0.36, 1.16, 0.5, 0.5]
+_THUMB_BACKSTOP = [0.6, 1.16, 0.8, 1.4]
+_MIDDLE_REST = [0.0, 0.1, 0.1, 0.1]
+#: Squeeze direction in joint space (16,): the index finger's MCP (dim 1) closes.
+SQUEEZE_DIRECTION = np.zeros(16)
+SQUEEZE_DIRECTION[1] = 1.0
+
+OPEN = np.array(_INDEX_OPEN + _MIDDLE_REST + _REST + _THUMB_OPEN)
+BACKSTOP = np.array(_INDEX_OPEN + _MIDDLE_REST + _REST + _THUMB_BACKSTOP)
+
+
+def pinched_pose(squeeze: float) -> np.ndarray:
+    """The pinch: the index finger ``squeeze`` rad past where it touches the near handle."""
+    return np.array(_INDEX_TOUCH + _MIDDLE_REST + _REST + _THUMB_BACKSTOP) + squeeze * SQUEEZE_DIRECTION
+
+
+GRASP_POINT = np.array([0.07, 0.045, -0.011])  # palm frame: between the thumb and index fingertips
+GRASP_HEIGHT = 0.012
+LIFT_HEIGHT = 0.09
+TEST_LIFT = 0.012
+#: Where the expert holds the pliers at the end (world, m): the same place for every placement, so that a success
+#: looks the same in the final frames and a failure (pliers left on the table) does not.
+SHOW_POINT = (0.09, -0.05, 0.1)
+
+
+class PlierPicking(Task):
+    grip_direction = SQUEEZE_DIRECTION
+
+    def objects_xml(self) -> str:
+        hx, hy, hz = HANDLE_HALF
+        jx, jy, jz = JAW_HALF
+        m_handle, m_jaw = PLIER_MASS * 0.35, PLIER_MASS * 0.15
+
+        def link(side: int, name: str) -> str:
+            # Local frame of a link: the hinge at the origin; the handle along -y, the jaw along +y.
+            return (
+                f'<geom name="{name}_handle" type="box" size="{hx} {hy} {hz}" pos="{side * HANDLE_OFFSET} {-HINGE_Y} 0" '
+                f'mass="{m_handle}" rgba="0.85 0.15 0.1 1" friction="1 0.01 0.001" condim="4" priority="1"/>'
+                f'<geom name="{name}_neck" type="box" size="{0.005} {0.012} {jz}" '
+                f'pos="{side * HANDLE_OFFSET / 2} {-HINGE_Y + hy - 0.002} 0" euler="0 0 {side * 0.45}" mass="0.002" '
+                f'rgba="0.6 0.6 0.65 1" friction="1 0.01 0.001" condim="4" priority="1"/>'
+                f'<geom name="{name}_jaw" type="box" size="{jx} {jy} {jz}" pos="{side * jx} {jy} 0" '
+                f'mass="{m_jaw}" rgba="0.6 0.6 0.65 1" friction="1 0.01 0.001" condim="4" priority="1"/>'
+            )
+
+        return (
+            f'<body name="plier" pos="0 0 {hz}"><freejoint name="plier"/>'
+            f'{link(-1, "plier_a")}'
+            f'<geom name="plier_pivot" type="cylinder" size="0.008 {hz + 0.001}" mass="0.004" rgba="0.5 0.5 0.55 1" '
+            f'contype="0" conaffinity="0"/>'
+            f'<body name="plier_b">'
+            f'<joint name="plier_hinge" type="hinge" axis="0 0 1" range="{HINGE_CLOSED} 0.35" stiffness="{HINGE_STIFFNESS}" '
+            f'springref="{HINGE_REST}" damping="{HINGE_DAMPING}"/>'
+            f'{link(1, "plier_b")}</body></body>'
+        )
+
+    # ------------------------------------------------------------------------------------------ placement
+    def _adr(self, model) -> int:
+        return int(model.jnt_qposadr[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, "plier")])
+
+    def place_objects(self, model, data, placement: Placement) -> None:
+        """The placement is where the pinch line crosses the pliers' axis (near their centre of mass)."""
+        a = self._adr(model)
+        c, s = np.cos(placement.yaw), np.sin(placement.yaw)
+        data.qpos[a : a + 3] = (placement.x + s * PINCH_Y, placement.y - c * PINCH_Y, HANDLE_HALF[2])
+        data.qpos[a + 3 : a + 7] = (np.cos(placement.yaw / 2), 0.0, 0.0, np.sin(placement.yaw / 2))
+
+    def _bodies(self, model) -> tuple[int, int]:
+        return (mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, "plier"),
+                mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, "plier_b"))
+
+    def apply_physics(self, model, physics: Physics | None) -> None:
+        """Both links: masses (inertias scaled with them) to a total of ``physics.mass``, every plier geom's
+        friction to ``physics.friction``."""
+        if physics is None:
+            return
+        ids = self._bodies(model)
+        ratio = physics.mass / float(sum(model.body_mass[b] for b in ids))
+        for b in ids:
+            model.body_mass[b] *= ratio
+            model.body_inertia[b] *= ratio
+            model.geom_friction[np.flatnonzero(model.geom_bodyid == b), 0] = physics.friction
+
+    def mark_broken(self, model) -> None:
+        for b in self._bodies(model):
+            model.geom_rgba[np.flatnonzero(model.geom_bodyid == b)] = (0.15, 0.15, 0.15, 1.0)
+
+    def success(self, model, data) -> bool:
+        """Picked up: both links' centres at least :data:`SUCCESS_HEIGHT` above the table (the pliers are off it,
+        neither link hanging down onto it)."""
+        return bool(all(data.xipos[b][2] > SUCCESS_HEIGHT for b in self._bodies(model)))
+
+    def progress(self, model, data):
+        """The lower link's centre height over :data:`SUCCESS_HEIGHT`, clipped to [0, 1]."""
+        ids = self._bodies(model)
+        z0 = HANDLE_HALF[2]
+        return lambda: float(np.clip((min(data.xipos[b][2] for b in ids) - z0) / (SUCCESS_HEIGHT - z0), 0.0, 1.0))
+
+    # ------------------------------------------------------------------------------------------ expert
+    def expert(self, placement: Placement, physics: Physics | None = None) -> ExpertPlan:
+        """Put the thumb behind the far handle, close the pliers with the index finger against it, squeeze, lift
+        (slowly at first) and hold them up in the camera's view.
+
+        The squeeze is :func:`squeeze_for` the nominal physics with :data:`DEMO_MARGIN` (the demonstration's), or
+        with ``physics`` the one for those pliers (privileged)."""
+        sq = squeeze_for(self.config.nominal_physics, DEMO_MARGIN) if physics is None else squeeze_for(physics)
+        return self._plan(placement, sq)
+
+    def _plan(self, placement: Placement, squeeze: float) -> ExpertPlan:
+        c = (placement.x, placement.y)
+        yaw = placement.yaw
+        pinched = pinched_pose(squeeze)
+        home = np.asarray(self.config.home_arm)
+        keys = [
+            (0.0, OPEN, None),
+            (0.8, OPEN, (*c, GRASP_HEIGHT + 0.12)),
+            (1.3, BACKSTOP, (*c, GRASP_HEIGHT + 0.12)),
+            (2.2, BACKSTOP, (*c, GRASP_HEIGHT)),
+            (3.2, pinched, (*c, GRASP_HEIGHT)),
+            (3.8, pinched, (*c, GRASP_HEIGHT + TEST_LIFT)),
+            (4.8, pinched, (*c, LIFT_HEIGHT)),
+            (5.8, pinched, SHOW_POINT),  # held up where the camera sees them clear of the table and the hand
+            (6.5, pinched, SHOW_POINT),
+        ]
+        times = np.array([k[0] for k in keys])
+        actions = np.array(
+            [np.concatenate([j, home if p is None else wrist_pose_for_grasp(p, GRASP_POINT, yaw)]) for _, j, p in keys]
+        )
+        return ExpertPlan(times, actions)
+
+
+#: Local y (m, from the hinge) of the pinch line: the links' centre of mass.
+PINCH_Y = -0.033
+#: Height (m) above the table that both links' centres must exceed.
+SUCCESS_HEIGHT = 0.04
+#: The least squeeze (rad) that lifts the pliers, s = a + b · m g / μ (a fit to the expert's plan; docs/tasks.md),
+#: and the privileged expert's margin above it.
+_SQUEEZE_FIT = (-0.17, 0.065)
+SQUEEZE_MARGIN = 0.05
+DEMO_MARGIN = 0.01
+
+
+def squeeze_for(physics: Physics, margin: float = SQUEEZE_MARGIN) -> float:
+    """The privileged expert's squeeze (rad) for a pair of pliers: ``margin`` above the least that lifts them."""
+    a, b = _SQUEEZE_FIT
+    return float(a + b * physics.mass * GRAVITY / physics.friction + margin)
+
+
+PHYSICS = PhysicsRange(mass=(0.05, 0.25), friction=(0.5, 0.9), grip_base=3.0, grip_slope=1.0)
+NOMINAL = Placement(0.06, 0.0, 0.0)
+CONFIG = TaskConfig(
+    name="plier_picking",
+    description="A pair of spring-loaded pliers lying open on the table must be picked up and held.",
+    episode_length=70,
+    nominal=NOMINAL,
+    train_placements=PlacementRange(dx=(-0.04, 0.04), dy=(-0.04, 0.04), dyaw=(-0.17, 0.17), min_offset=0.015),
+    eval_placements=tuple(Placement(NOMINAL.x + dx, NOMINAL.y + dy, NOMINAL.yaw + dyaw)
+                          for dx, dy, dyaw in ring_offsets((0.025, 0.04), yaw=0.12)),
+    # The paper's dims: the last index joint (3), the base and tip joints of the middle finger (4, 7) and the two
+    # thumb base joints (12, 13); plus the wrist in the table plane for the full regime's placements.
+    residual_dims=(3, 4, 7, 12, 13, 16, 17),
+    hand_offset_scale=0.3,
+    arm_offset_scale=0.04,
+    object_height=HANDLE_HALF[2],
+    object_body="plier",
+    nominal_physics=PHYSICS.make(0.05, 0.9),  # the demonstration: light pliers with grippy handles
+    physics_range=PHYSICS,
+    jitter_eval_placements=tuple(
+        Placement(NOMINAL.x + dx, NOMINAL.y + dy, 0.0) for dx, dy, _ in ring_offsets((0.002, 0.004))
+    ),
+    home_joints=tuple(OPEN),
+    home_arm=tuple(wrist_pose_for_grasp((NOMINAL.x, NOMINAL.y, GRASP_HEIGHT + 0.15), GRASP_POINT)),
+)
+
+register_task(CONFIG)(PlierPicking)
