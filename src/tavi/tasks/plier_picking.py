@@ -30,7 +30,7 @@ HINGE_REST = 0.0
 HINGE_CLOSED = -0.29
 HINGE_STIFFNESS = 0.3
 HINGE_DAMPING = 0.01
-PLIER_MASS = 0.08  # both links together, kg
+LINK_MASS = 0.04  # kg, each link (handle, neck and jaw)
 
 # Scripted expert: the eraser-turning pinch (thumb behind the far handle, index closing onto the near one).
 _REST = [0.0, 0.1, 0.1, 0.1]
@@ -68,7 +68,7 @@ class PlierPicking(Task):
     def objects_xml(self) -> str:
         hx, hy, hz = HANDLE_HALF
         jx, jy, jz = JAW_HALF
-        m_handle, m_jaw = PLIER_MASS * 0.35, PLIER_MASS * 0.15
+        m_handle, m_jaw = LINK_MASS * 0.7 - 0.001, LINK_MASS * 0.3 - 0.001
 
         def link(side: int, name: str) -> str:
             # Local frame of a link: the hinge at the origin; the handle along -y, the jaw along +y.
@@ -85,8 +85,8 @@ class PlierPicking(Task):
         return (
             f'<body name="plier" pos="0 0 {hz}"><freejoint name="plier"/>'
             f'{link(-1, "plier_a")}'
-            f'<geom name="plier_pivot" type="cylinder" size="0.008 {hz + 0.001}" mass="0.004" rgba="0.5 0.5 0.55 1" '
-            f'contype="0" conaffinity="0"/>'
+            f'<geom name="plier_pivot" type="cylinder" size="0.008 {hz + 0.001}" mass="0.0001" '
+            f'rgba="0.5 0.5 0.55 1" contype="0" conaffinity="0"/>'
             f'<body name="plier_b">'
             f'<joint name="plier_hinge" type="hinge" axis="0 0 1" range="{HINGE_CLOSED} 0.35" stiffness="{HINGE_STIFFNESS}" '
             f'springref="{HINGE_REST}" damping="{HINGE_DAMPING}"/>'
@@ -109,13 +109,12 @@ class PlierPicking(Task):
                 mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, "plier_b"))
 
     def apply_physics(self, model, physics: Physics | None) -> None:
-        """Both links: masses (inertias scaled with them) to a total of ``physics.mass``, every plier geom's
-        friction to ``physics.friction``."""
+        """Both links: each link's mass to ``physics.mass`` (the pliers weigh twice that; inertias scaled with
+        the masses), every plier geom's friction to ``physics.friction``."""
         if physics is None:
             return
-        ids = self._bodies(model)
-        ratio = physics.mass / float(sum(model.body_mass[b] for b in ids))
-        for b in ids:
+        for b in self._bodies(model):
+            ratio = physics.mass / float(model.body_mass[b])
             model.body_mass[b] *= ratio
             model.body_inertia[b] *= ratio
             model.geom_friction[np.flatnonzero(model.geom_bodyid == b), 0] = physics.friction
@@ -180,12 +179,14 @@ DEMO_MARGIN = 0.01
 
 
 def squeeze_for(physics: Physics, margin: float = SQUEEZE_MARGIN) -> float:
-    """The privileged expert's squeeze (rad) for a pair of pliers: ``margin`` above the least that lifts them."""
+    """The privileged expert's squeeze (rad) for a pair of pliers: ``margin`` above the least that lifts them
+    (``physics.mass`` is one link's: the pliers weigh twice that)."""
     a, b = _SQUEEZE_FIT
-    return float(a + b * physics.mass * GRAVITY / physics.friction + margin)
+    return float(a + b * 2 * physics.mass * GRAVITY / physics.friction + margin)
 
 
-PHYSICS = PhysicsRange(mass=(0.05, 0.25), friction=(0.5, 0.9), grip_base=3.0, grip_slope=1.0)
+#: Hidden physics: each link 25-125 g (the pliers 50-250 g), friction 0.5-0.9.
+PHYSICS = PhysicsRange(mass=(0.025, 0.125), friction=(0.5, 0.9), grip_base=3.0, grip_slope=2.0)
 NOMINAL = Placement(0.06, 0.0, 0.0)
 CONFIG = TaskConfig(
     name="plier_picking",
@@ -202,7 +203,7 @@ CONFIG = TaskConfig(
     arm_offset_scale=0.04,
     object_height=HANDLE_HALF[2],
     object_body="plier",
-    nominal_physics=PHYSICS.make(0.05, 0.9),  # the demonstration: light pliers with grippy handles
+    nominal_physics=PHYSICS.make(0.025, 0.9),  # the demonstration: light pliers with grippy handles
     physics_range=PHYSICS,
     jitter_eval_placements=tuple(
         Placement(NOMINAL.x + dx, NOMINAL.y + dy, 0.0) for dx, dy, _ in ring_offsets((0.002, 0.004))
