@@ -56,10 +56,10 @@ GRASP_HEIGHT = 0.015
 LIFT_HEIGHT = 0.09
 ROLL = -np.pi / 2  # index side down, so the palm stays clear of the table
 #: The roll at which the eraser is set down: past the quarter turn, so that it leans towards its handle.
-PLACE_ROLL = ROLL - 0.3
+PLACE_ROLL = ROLL - 0.5
 PLACE_HEIGHT = ERASER_HALF[1] + 0.0035
 PUSH_HEIGHT = 0.03  # the middle fingertip's height when it pushes the standing eraser's top edge
-PUSH_FROM, PUSH_TO = -0.05, 0.03  # its y offsets (m) from the eraser's centre: start and end of the push
+PUSH_FROM, PUSH_TO = -0.05, 0.05  # its y offsets (m) from the eraser's centre: start and end of the push
 RETRACT_HEIGHT = 0.32
 
 
@@ -152,7 +152,7 @@ class EraserTurning(Task):
 _SQUEEZE_FIT = (-0.06, 0.03)
 SQUEEZE_MARGIN = 0.04
 #: The demonstrator squeezes just enough for the nominal eraser.
-DEMO_MARGIN = 0.01
+DEMO_MARGIN = 0.0
 
 
 def squeeze_for(physics: Physics, margin: float = SQUEEZE_MARGIN) -> float:
