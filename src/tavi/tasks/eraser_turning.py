@@ -52,6 +52,8 @@ def pinched_pose(squeeze: float) -> np.ndarray:
 
 GRASP_POINT = np.array([0.07, 0.045, -0.011])  # palm frame: between the thumb and index fingertips
 MIDDLE_TIP = np.array([0.1162, 0.0, 0.0069])  # palm frame: the middle fingertip in the PUSH pose
+APPROACH_BACK = 0.012  # m
+THUMB_GAP = 0.005  # m
 GRASP_HEIGHT = 0.015
 LIFT_HEIGHT = 0.09
 ROLL = -np.pi / 2  # index side down, so the palm stays clear of the table
@@ -113,6 +115,10 @@ class EraserTurning(Task):
     def _plan(self, placement: Placement, squeeze: float) -> ExpertPlan:
         c = (placement.x, placement.y)
         yaw = placement.yaw
+        # Where the hand comes down: APPROACH_BACK m back along the pinch axis (the thumb's side).
+        back = (placement.x - APPROACH_BACK * np.cos(yaw), placement.y - APPROACH_BACK * np.sin(yaw))
+        # ... and where the thumb waits, a few mm clear, for the index finger to push the object onto it.
+        wait = (placement.x - THUMB_GAP * np.cos(yaw), placement.y - THUMB_GAP * np.sin(yaw))
         pinched = pinched_pose(squeeze)
         home = np.asarray(self.config.home_arm)
         # The push runs across the eraser's thickness axis once it stands: world +y turned by the yaw.
@@ -123,19 +129,22 @@ class EraserTurning(Task):
         keys = [
             (0.0, OPEN, None, g, 0.0),
             (0.8, OPEN, (*c, GRASP_HEIGHT + 0.12), g, 0.0),
-            (1.3, BACKSTOP, (*c, GRASP_HEIGHT + 0.12), g, 0.0),
-            (2.2, BACKSTOP, (*c, GRASP_HEIGHT), g, 0.0),
-            (3.2, pinched, (*c, GRASP_HEIGHT), g, 0.0),
-            (4.0, pinched, (*c, LIFT_HEIGHT), g, 0.0),
-            (5.0, pinched, (*c, LIFT_HEIGHT), g, ROLL),
-            (5.7, pinched, (*c, PLACE_HEIGHT), g, PLACE_ROLL),
-            (6.2, OPEN, (*c, PLACE_HEIGHT), g, PLACE_ROLL),
-            (6.7, OPEN, (*c, PLACE_HEIGHT + 0.06), g, PLACE_ROLL),
-            (7.5, PUSH, (*p0, PUSH_HEIGHT + 0.06), MIDDLE_TIP, 0.0),
-            (8.0, PUSH, (*p0, PUSH_HEIGHT), MIDDLE_TIP, 0.0),
-            (8.8, PUSH, (*p1, PUSH_HEIGHT), MIDDLE_TIP, 0.0),
+            (1.3, BACKSTOP, (*back, GRASP_HEIGHT + 0.12), g, 0.0),
+            (2.2, BACKSTOP, (*back, GRASP_HEIGHT), g, 0.0),  # the thumb comes down clear of the eraser's end
+            (2.6, BACKSTOP, (*wait, GRASP_HEIGHT), g, 0.0),
+            (3.3, pinched, (*wait, GRASP_HEIGHT), g, 0.0),
+            (3.6, pinched, (*c, GRASP_HEIGHT), g, 0.0),
+            (4.4, pinched, (*c, LIFT_HEIGHT), g, 0.0),
+            (5.3, pinched, (*c, LIFT_HEIGHT), g, ROLL),
+            (6.0, pinched, (*c, PLACE_HEIGHT), g, PLACE_ROLL),
+            (6.5, OPEN, (*c, PLACE_HEIGHT), g, PLACE_ROLL),
+            (6.9, OPEN, (*c, PLACE_HEIGHT + 0.06), g, PLACE_ROLL),
+            (7.6, PUSH, (*p0, PUSH_HEIGHT + 0.06), MIDDLE_TIP, 0.0),
+            (8.1, PUSH, (*p0, PUSH_HEIGHT), MIDDLE_TIP, 0.0),
+            (8.9, PUSH, (*p1, PUSH_HEIGHT), MIDDLE_TIP, 0.0),
             (9.2, PUSH, (*p1, PUSH_HEIGHT + 0.06), MIDDLE_TIP, 0.0),
-            (9.9, OPEN, (*p1, RETRACT_HEIGHT), MIDDLE_TIP, 0.0),  # the hand leaves the view: the last frames show the eraser
+            # The hand leaves the view: the last frames show the eraser.
+            (9.9, OPEN, (*p1, RETRACT_HEIGHT), MIDDLE_TIP, 0.0),
         ]
         times = np.array([k[0] for k in keys])
         actions = np.array(

@@ -54,6 +54,8 @@ def pinched_pose(squeeze: float) -> np.ndarray:
 
 
 GRASP_POINT = np.array([0.07, 0.045, -0.011])  # palm frame: between the thumb and index fingertips
+APPROACH_BACK = 0.012  # m
+THUMB_GAP = 0.005  # m
 GRASP_HEIGHT = 0.012
 LIFT_HEIGHT = 0.09
 TEST_LIFT = 0.012
@@ -147,14 +149,20 @@ class PlierPicking(Task):
     def _plan(self, placement: Placement, squeeze: float) -> ExpertPlan:
         c = (placement.x, placement.y)
         yaw = placement.yaw
+        # Where the hand comes down: APPROACH_BACK m back along the pinch axis (the thumb's side).
+        back = (placement.x - APPROACH_BACK * np.cos(yaw), placement.y - APPROACH_BACK * np.sin(yaw))
+        # ... and where the thumb waits, a few mm clear, for the index finger to push the object onto it.
+        wait = (placement.x - THUMB_GAP * np.cos(yaw), placement.y - THUMB_GAP * np.sin(yaw))
         pinched = pinched_pose(squeeze)
         home = np.asarray(self.config.home_arm)
         keys = [
             (0.0, OPEN, None),
             (0.8, OPEN, (*c, GRASP_HEIGHT + 0.12)),
-            (1.3, BACKSTOP, (*c, GRASP_HEIGHT + 0.12)),
-            (2.2, BACKSTOP, (*c, GRASP_HEIGHT)),
-            (3.2, pinched, (*c, GRASP_HEIGHT)),
+            (1.3, BACKSTOP, (*back, GRASP_HEIGHT + 0.12)),
+            (2.2, BACKSTOP, (*back, GRASP_HEIGHT)),  # the thumb comes down clear of the far handle
+            (2.6, BACKSTOP, (*wait, GRASP_HEIGHT)),
+            (3.3, pinched, (*wait, GRASP_HEIGHT)),
+            (3.6, pinched, (*c, GRASP_HEIGHT)),
             (3.8, pinched, (*c, GRASP_HEIGHT + TEST_LIFT)),
             (4.8, pinched, (*c, LIFT_HEIGHT)),
             (5.8, pinched, SHOW_POINT),  # held up where the camera sees them clear of the table and the hand
