@@ -52,9 +52,9 @@ def pinched_pose(squeeze: float) -> np.ndarray:
 
 GRASP_POINT = np.array([0.07, 0.045, -0.011])  # palm frame: between the thumb and index fingertips
 MIDDLE_TIP = np.array([0.1162, 0.0, 0.0069])  # palm frame: the middle fingertip in the PUSH pose
-APPROACH_BACK = 0.012  # m
-THUMB_GAP = 0.005  # m
-GRASP_HEIGHT = 0.015
+APPROACH_BACK = 0.015  # m
+THUMB_GAP = 0.008  # m
+GRASP_HEIGHT = 0.021
 LIFT_HEIGHT = 0.09
 ROLL = -np.pi / 2  # index side down, so the palm stays clear of the table
 #: The roll at which the eraser is set down: past the quarter turn, so that it leans towards its handle.

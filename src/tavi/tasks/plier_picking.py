@@ -17,9 +17,9 @@ from .geometry import wrist_pose_for_grasp
 from .registry import register_task
 
 #: Handle of one link (half extents, m): length along the pliers' axis (local y), width across (x), thickness (z).
-HANDLE_HALF = (0.01, 0.045, 0.007)
+HANDLE_HALF = (0.01, 0.045, 0.009)
 #: Jaw of one link (half extents, m), beyond the hinge.
-JAW_HALF = (0.006, 0.017, 0.006)
+JAW_HALF = (0.006, 0.017, 0.007)
 #: Distance (m) from the pliers' axis to each handle's centre line when open at rest, and the hinge position
 #: (local y, m) relative to the handles' centres.
 HANDLE_OFFSET = 0.018
@@ -54,9 +54,9 @@ def pinched_pose(squeeze: float) -> np.ndarray:
 
 
 GRASP_POINT = np.array([0.07, 0.045, -0.011])  # palm frame: between the thumb and index fingertips
-APPROACH_BACK = 0.012  # m
-THUMB_GAP = 0.005  # m
-GRASP_HEIGHT = 0.012
+APPROACH_BACK = 0.015  # m
+THUMB_GAP = 0.008  # m
+GRASP_HEIGHT = 0.024
 LIFT_HEIGHT = 0.09
 TEST_LIFT = 0.012
 #: Where the expert holds the pliers at the end (world, m): the same place for every placement, so that a success
