@@ -30,6 +30,7 @@ HINGE_REST = 0.0
 HINGE_CLOSED = -0.29
 HINGE_STIFFNESS = 0.3
 HINGE_DAMPING = 0.01
+HINGE_ARMATURE = 0.0
 LINK_MASS = 0.04  # kg, each link (handle, neck and jaw)
 
 # Scripted expert: the eraser-turning pinch (thumb behind the far handle, index closing onto the near one).
@@ -72,27 +73,34 @@ class PlierPicking(Task):
         jx, jy, jz = JAW_HALF
         m_handle, m_jaw = LINK_MASS * 0.7 - 0.001, LINK_MASS * 0.3 - 0.001
 
-        def link(side: int, name: str) -> str:
-            # Local frame of a link: the hinge at the origin; the handle along -y, the jaw along +y.
+        def link(side: int, name: str, y0: float) -> str:
+            # A link, its hinge at local y = y0: the handle along -y, the jaw along +y.
             return (
-                f'<geom name="{name}_handle" type="box" size="{hx} {hy} {hz}" pos="{side * HANDLE_OFFSET} {-HINGE_Y} 0" '
+                f'<geom name="{name}_handle" type="box" size="{hx} {hy} {hz}" '
+                f'pos="{side * HANDLE_OFFSET} {y0 - HINGE_Y:.4f} 0" '
                 f'mass="{m_handle}" rgba="0.85 0.15 0.1 1" friction="1 0.01 0.001" condim="4" priority="1"/>'
                 f'<geom name="{name}_neck" type="box" size="{0.005} {0.012} {jz}" '
-                f'pos="{side * HANDLE_OFFSET / 2} {-HINGE_Y + hy - 0.002} 0" euler="0 0 {side * 0.45}" mass="0.002" '
-                f'rgba="0.6 0.6 0.65 1" friction="1 0.01 0.001" condim="4" priority="1"/>'
-                f'<geom name="{name}_jaw" type="box" size="{jx} {jy} {jz}" pos="{side * jx} {jy} 0" '
+                f'pos="{side * HANDLE_OFFSET / 2} {y0 - HINGE_Y + hy - 0.002:.4f} 0" euler="0 0 {side * 0.45}" '
+                f'mass="0.002" rgba="0.6 0.6 0.65 1" friction="1 0.01 0.001" condim="4" priority="1"/>'
+                f'<geom name="{name}_jaw" type="box" size="{jx} {jy} {jz}" pos="{side * jx} {y0 + jy:.4f} 0" '
                 f'mass="{m_jaw}" rgba="0.6 0.6 0.65 1" friction="1 0.01 0.001" condim="4" priority="1"/>'
             )
 
+        # The pliers' body frame is at the pinch line on their axis (the placement); the hinge lies -PINCH_Y
+        # further along +y.
+        h = -PINCH_Y
         return (
+            # The floor, 0.7 m below the table top: pliers knocked off the table land there instead of falling for
+            # the rest of the episode (a two-link body falling for seconds gains speeds that make MuJoCo unstable).
+            f'<geom name="floor" type="plane" pos="0 0 -0.7" size="2 2 0.1" rgba="0.3 0.3 0.3 1"/>'
             f'<body name="plier" pos="0 0 {hz}"><freejoint name="plier"/>'
-            f'{link(-1, "plier_a")}'
-            f'<geom name="plier_pivot" type="cylinder" size="0.008 {hz + 0.001}" mass="0.0001" '
+            f'{link(-1, "plier_a", h)}'
+            f'<geom name="plier_pivot" type="cylinder" size="0.008 {hz + 0.001}" pos="0 {h} 0" mass="0.0001" '
             f'rgba="0.5 0.5 0.55 1" contype="0" conaffinity="0"/>'
-            f'<body name="plier_b">'
+            f'<body name="plier_b" pos="0 {h} 0">'
             f'<joint name="plier_hinge" type="hinge" axis="0 0 1" range="{HINGE_CLOSED} 0.35" stiffness="{HINGE_STIFFNESS}" '
-            f'springref="{HINGE_REST}" damping="{HINGE_DAMPING}"/>'
-            f'{link(1, "plier_b")}</body></body>'
+            f'springref="{HINGE_REST}" damping="{HINGE_DAMPING}" armature="{HINGE_ARMATURE}"/>'
+            f'{link(1, "plier_b", 0.0)}</body></body>'
         )
 
     # ------------------------------------------------------------------------------------------ placement
@@ -102,8 +110,7 @@ class PlierPicking(Task):
     def place_objects(self, model, data, placement: Placement) -> None:
         """The placement is where the pinch line crosses the pliers' axis (near their centre of mass)."""
         a = self._adr(model)
-        c, s = np.cos(placement.yaw), np.sin(placement.yaw)
-        data.qpos[a : a + 3] = (placement.x + s * PINCH_Y, placement.y - c * PINCH_Y, HANDLE_HALF[2])
+        data.qpos[a : a + 3] = (placement.x, placement.y, HANDLE_HALF[2])
         data.qpos[a + 3 : a + 7] = (np.cos(placement.yaw / 2), 0.0, 0.0, np.sin(placement.yaw / 2))
 
     def _bodies(self, model) -> tuple[int, int]:
