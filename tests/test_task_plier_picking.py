@@ -12,7 +12,7 @@ from tavi.evaluation import ExpertPolicy, run_episode
 from tavi.robot.allegro import JOINT_HIGH, JOINT_LOW
 from tavi.tasks import Condition, make_task
 from tavi.tasks.geometry import mat_to_quat, rot_z
-from tavi.tasks.plier_picking import HANDLE_HALF, HINGE_CLOSED, PHYSICS
+from tavi.tasks.plier_picking import HANDLE_HALF, HINGE_CLOSED, PHYSICS, TRAY_HALF, TRAY_POS
 
 TASK = "plier_picking"
 
@@ -28,11 +28,13 @@ def _hinge_adr(env) -> int:
     return int(env.model.jnt_qposadr[mujoco.mj_name2id(env.model, mujoco.mjtObj.mjOBJ_JOINT, "plier_hinge")])
 
 
-def _put(env, quat, z, hinge=0.0):
-    """Reset, then put the pliers (body frame at the pinch line) at height ``z`` (m) with ``quat``, the hinge at
-    ``hinge`` rad; the hand stays at home."""
+def _put(env, quat, z, hinge=0.0, xy=None):
+    """Reset, then put the pliers (body frame at the pinch line) at ``xy`` (default: where they were placed) and
+    height ``z`` (m) with ``quat``, the hinge at ``hinge`` rad; the hand stays at home."""
     env.reset(seed=0, options={"placement": env.config.nominal})
     a = int(env.model.jnt_qposadr[mujoco.mj_name2id(env.model, mujoco.mjtObj.mjOBJ_JOINT, "plier")])
+    if xy is not None:
+        env.data.qpos[a : a + 2] = xy
     env.data.qpos[a + 2] = z
     env.data.qpos[a + 3 : a + 7] = quat
     env.data.qpos[_hinge_adr(env)] = hinge
@@ -40,10 +42,14 @@ def _put(env, quat, z, hinge=0.0):
     return env.task.success(env.model, env.data)
 
 
-def test_expert_picks_the_pliers_up_at_nominal(env):
-    ep = run_episode(env, ExpertPolicy(env.task), placement=env.config.nominal, seed=0)
+def test_expert_puts_the_pliers_on_the_tray_at_nominal(env):
+    ep = run_episode(env, ExpertPolicy(env.task), placement=env.config.nominal, seed=0, record=True)
     assert ep.success
-    # Held squeezed: the pinch closes the pliers against their spring (at rest 0 rad, shut at HINGE_CLOSED).
+    # While carried, the pinch held the pliers squeezed against their spring (at rest 0 rad, shut at HINGE_CLOSED).
+    env.reset(seed=0, options={"placement": env.config.nominal})
+    for a in ep.actions[:60]:  # replayed to the middle of the carry (6 s)
+        env.step(a)
+    assert env.data.xipos[env.task.object_body_id(env.model)][2] > 0.05, "carried in the air"
     assert HINGE_CLOSED - 0.01 < env.data.qpos[_hinge_adr(env)] < -0.05
 
 
@@ -57,13 +63,25 @@ def test_privileged_expert_at_the_extremes_of_the_hidden_physics(env, mass, fric
 
 def test_success_detection_on_hand_made_states(env):
     flat = (1.0, 0.0, 0.0, 0.0)
-    assert _put(env, flat, 0.10), "both links 10 cm up is picked"
-    assert _put(env, mat_to_quat(rot_z(0.5)), 0.10, hinge=HINGE_CLOSED), "closed and turned, still picked"
-    assert not _put(env, flat, HANDLE_HALF[2]), "lying on the table is not picked"
-    assert not _put(env, flat, 0.03), "3 cm up is not high enough"
-    # On its side 5 cm up: one link's centre is 1.8 cm above the other's, below the success height.
-    side = mat_to_quat(np.array([[0, 0, 1], [0, 1, 0], [-1, 0, 0]], dtype=float))
-    assert not _put(env, side, 0.05), "one link hangs down"
+    on_tray = 2 * TRAY_HALF[2] + HANDLE_HALF[2]
+    assert _put(env, flat, on_tray, xy=TRAY_POS), "lying on the tray is a success"
+    assert _put(env, mat_to_quat(rot_z(0.4)), on_tray, hinge=HINGE_CLOSED, xy=(TRAY_POS[0], TRAY_POS[1] + 0.02))
+    assert not _put(env, flat, HANDLE_HALF[2]), "still on the table where they lay"
+    assert not _put(env, flat, on_tray + 0.03, xy=TRAY_POS), "above the tray is not on it"
+    # Half on the tray: the pliers' axis across its edge, one link's centre off it.
+    assert not _put(env, flat, on_tray, xy=(TRAY_POS[0] - TRAY_HALF[0] + 0.005, TRAY_POS[1]))
+    # On the tray with the index fingertip pressed 2 mm into the near handle: the hand still touches them.
+    env.reset(seed=0, options={"placement": env.config.nominal})
+    tip = mujoco.mj_name2id(env.model, mujoco.mjtObj.mjOBJ_SITE, "ff_tip")
+    mujoco.mj_forward(env.model, env.data)
+    a = int(env.model.jnt_qposadr[mujoco.mj_name2id(env.model, mujoco.mjtObj.mjOBJ_JOINT, "plier")])
+    env.data.qpos[a : a + 3] = (*TRAY_POS, on_tray)
+    handle = env.model.geom(mujoco.mj_name2id(env.model, mujoco.mjtObj.mjOBJ_GEOM, "plier_b_handle")).id
+    mujoco.mj_forward(env.model, env.data)
+    env.data.qpos[0:2] += env.data.geom_xpos[handle][:2] - env.data.site_xpos[tip][:2]  # hand root: first free joint
+    env.data.qpos[2] -= env.data.site_xpos[tip][2] - (on_tray + HANDLE_HALF[2] + 0.006)
+    mujoco.mj_forward(env.model, env.data)
+    assert not env.task.success(env.model, env.data)
 
 
 def test_hidden_mass_is_per_link(env):

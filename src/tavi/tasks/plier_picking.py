@@ -1,9 +1,14 @@
-"""Plier picking (paper §IV-A): a pair of pliers lying open on the table must be picked up and held.
+"""Plier picking (paper §IV-A): a pair of pliers lying open on the table must be picked up and put on a tray.
 
 The pliers are two links on a hinge (its axis normal to the table while they lie flat), kept open by a spring, as
 spring-loaded pliers are. The expert puts the thumb behind the far handle and pushes the near handle towards it
 with the index finger: the pinch closes the pliers against their spring and lifts them. A pinch away from the
 links' centre of mass lets the pliers swing in the fingers, so the placement of the fingers must be precise.
+
+The paper's task ends with the pliers held in the hand. Here the hand puts them down on a low tray beside the
+table's work area and leaves the camera's view, so that the last frames (which the OT reward matches) show where
+the pliers are — on the tray or still on the table — instead of a hand that hides them (the lesson of peg
+insertion, whose failed pegs left the view in the hand).
 """
 
 from __future__ import annotations
@@ -11,15 +16,16 @@ from __future__ import annotations
 import numpy as np
 
 from .._mujoco import mujoco
+from .camera import CameraConfig
 from .base import GRAVITY, ExpertPlan, Physics, PhysicsRange, Placement, PlacementRange, Task, TaskConfig
-from .common import ring_offsets
+from .common import ring_offsets, touches_hand
 from .geometry import wrist_pose_for_grasp
 from .registry import register_task
 
 #: Handle of one link (half extents, m): length along the pliers' axis (local y), width across (x), thickness (z).
-HANDLE_HALF = (0.01, 0.045, 0.009)
+HANDLE_HALF = (0.01, 0.045, 0.012)
 #: Jaw of one link (half extents, m), beyond the hinge.
-JAW_HALF = (0.006, 0.017, 0.007)
+JAW_HALF = (0.006, 0.017, 0.009)
 #: Distance (m) from the pliers' axis to each handle's centre line when open at rest, and the hinge position
 #: (local y, m) relative to the handles' centres.
 HANDLE_OFFSET = 0.018
@@ -57,12 +63,14 @@ def pinched_pose(squeeze: float) -> np.ndarray:
 GRASP_POINT = np.array([0.07, 0.045, -0.011])  # palm frame: between the thumb and index fingertips
 APPROACH_BACK = 0.015  # m
 THUMB_GAP = 0.008  # m
-GRASP_HEIGHT = 0.024
+GRASP_HEIGHT = 0.021
 LIFT_HEIGHT = 0.09
 TEST_LIFT = 0.012
-#: Where the expert holds the pliers at the end (world, m): the same place for every placement, so that a success
-#: looks the same in the final frames and a failure (pliers left on the table) does not.
-SHOW_POINT = (0.09, -0.05, 0.1)
+#: The tray (fixed, world frame): centre (x, y) and half extents (m); its top is at 2 TRAY_HALF[2].
+TRAY_POS = (0.18, 0.0)
+TRAY_HALF = (0.03, 0.06, 0.005)
+CARRY_HEIGHT = 0.1
+RETRACT_HEIGHT = 0.32
 
 
 class PlierPicking(Task):
@@ -90,6 +98,9 @@ class PlierPicking(Task):
         # further along +y.
         h = -PINCH_Y
         return (
+            f'<body name="tray" pos="{TRAY_POS[0]} {TRAY_POS[1]} {TRAY_HALF[2]}">'
+            f'<geom name="tray" type="box" size="{TRAY_HALF[0]} {TRAY_HALF[1]} {TRAY_HALF[2]}" '
+            f'rgba="0.2 0.55 0.3 1" friction="1 0.01 0.001"/></body>'
             # The floor, 0.7 m below the table top: pliers knocked off the table land there instead of falling for
             # the rest of the episode (a two-link body falling for seconds gains speeds that make MuJoCo unstable).
             f'<geom name="floor" type="plane" pos="0 0 -0.7" size="2 2 0.1" rgba="0.3 0.3 0.3 1"/>'
@@ -133,20 +144,34 @@ class PlierPicking(Task):
             model.geom_rgba[np.flatnonzero(model.geom_bodyid == b)] = (0.15, 0.15, 0.15, 1.0)
 
     def success(self, model, data) -> bool:
-        """Picked up: both links' centres at least :data:`SUCCESS_HEIGHT` above the table (the pliers are off it,
-        neither link hanging down onto it)."""
-        return bool(all(data.xipos[b][2] > SUCCESS_HEIGHT for b in self._bodies(model)))
+        """On the tray: both links' centres over the tray's top (within its footprint) and lying on it (centre
+        heights within 5 mm of resting flat there), and the hand touches neither link."""
+        top = 2 * TRAY_HALF[2]
+        for b in self._bodies(model):
+            x, y, z = data.xipos[b]
+            if abs(x - TRAY_POS[0]) > TRAY_HALF[0] or abs(y - TRAY_POS[1]) > TRAY_HALF[1]:
+                return False
+            if abs(z - (top + HANDLE_HALF[2])) > 0.005 or touches_hand(model, data, b):
+                return False
+        return True
 
     def progress(self, model, data):
-        """The lower link's centre height over :data:`SUCCESS_HEIGHT`, clipped to [0, 1]."""
+        """1 − the pliers' distance to the tray (their lower link's centre to its resting place on the tray) over
+        that distance at reset, clipped to [0, 1]."""
         ids = self._bodies(model)
-        z0 = HANDLE_HALF[2]
-        return lambda: float(np.clip((min(data.xipos[b][2] for b in ids) - z0) / (SUCCESS_HEIGHT - z0), 0.0, 1.0))
+        goal = np.array([TRAY_POS[0], TRAY_POS[1], 2 * TRAY_HALF[2] + HANDLE_HALF[2]])
+
+        def lower():
+            return min((data.xipos[b] for b in ids), key=lambda p: p[2])
+
+        d0 = max(float(np.linalg.norm(lower() - goal)), 1e-3)
+        return lambda: float(np.clip(1.0 - np.linalg.norm(lower() - goal) / d0, 0.0, 1.0))
 
     # ------------------------------------------------------------------------------------------ expert
     def expert(self, placement: Placement, physics: Physics | None = None) -> ExpertPlan:
         """Put the thumb behind the far handle, close the pliers with the index finger against it, squeeze, lift
-        (slowly at first) and hold them up in the camera's view.
+        (slowly at first), carry them over the tray (easing in and out: a sudden start along the pinch axis shakes
+        a light pinch open), set them down there, let go and leave the camera's view.
 
         The squeeze is :func:`squeeze_for` the nominal physics with :data:`DEMO_MARGIN` (the demonstration's), or
         with ``physics`` the one for those pliers (privileged)."""
@@ -162,6 +187,7 @@ class PlierPicking(Task):
         wait = (placement.x - THUMB_GAP * np.cos(yaw), placement.y - THUMB_GAP * np.sin(yaw))
         pinched = pinched_pose(squeeze)
         home = np.asarray(self.config.home_arm)
+        place = 2 * TRAY_HALF[2] + GRASP_HEIGHT + 0.003  # the grasp height over the tray's top
         keys = [
             (0.0, OPEN, None),
             (0.8, OPEN, (*c, GRASP_HEIGHT + 0.12)),
@@ -172,8 +198,14 @@ class PlierPicking(Task):
             (3.6, pinched, (*c, GRASP_HEIGHT)),
             (3.8, pinched, (*c, GRASP_HEIGHT + TEST_LIFT)),
             (4.8, pinched, (*c, LIFT_HEIGHT)),
-            (5.8, pinched, SHOW_POINT),  # held up where the camera sees them clear of the table and the hand
-            (6.5, pinched, SHOW_POINT),
+            # The carry to the tray, its position along the way a smoothstep of time (keyframes every 0.4 s).
+            *[(4.8 + 0.4 * (k + 1), pinched, (*(np.asarray(c) + _smoothstep((k + 1) / 4) * (np.asarray(TRAY_POS) - c)),
+                                              LIFT_HEIGHT + _smoothstep((k + 1) / 4) * (CARRY_HEIGHT - LIFT_HEIGHT)))
+              for k in range(4)],
+            (7.1, pinched, (*TRAY_POS, place)),
+            (7.6, OPEN, (*TRAY_POS, place)),
+            (8.0, OPEN, (*TRAY_POS, place + 0.05)),
+            (8.8, OPEN, (*TRAY_POS, RETRACT_HEIGHT)),  # the hand leaves the view: the last frames show the pliers
         ]
         times = np.array([k[0] for k in keys])
         actions = np.array(
@@ -182,10 +214,12 @@ class PlierPicking(Task):
         return ExpertPlan(times, actions)
 
 
+def _smoothstep(u: float) -> float:
+    return float(3 * u**2 - 2 * u**3)
+
+
 #: Local y (m, from the hinge) of the pinch line: the links' centre of mass.
 PINCH_Y = -0.033
-#: Height (m) above the table that both links' centres must exceed.
-SUCCESS_HEIGHT = 0.04
 #: The least squeeze (rad) that lifts the pliers, s = a + b · m g / μ (a fit to the expert's plan; docs/tasks.md),
 #: and the privileged expert's margin above it.
 _SQUEEZE_FIT = (-0.17, 0.065)
@@ -205,8 +239,8 @@ PHYSICS = PhysicsRange(mass=(0.025, 0.125), friction=(0.5, 0.9), grip_base=3.0, 
 NOMINAL = Placement(0.06, 0.0, 0.0)
 CONFIG = TaskConfig(
     name="plier_picking",
-    description="A pair of spring-loaded pliers lying open on the table must be picked up and held.",
-    episode_length=70,
+    description="A pair of spring-loaded pliers lying open on the table must be picked up and put on a tray.",
+    episode_length=90,
     nominal=NOMINAL,
     train_placements=PlacementRange(dx=(-0.04, 0.04), dy=(-0.04, 0.04), dyaw=(-0.17, 0.17), min_offset=0.015),
     eval_placements=tuple(Placement(NOMINAL.x + dx, NOMINAL.y + dy, NOMINAL.yaw + dyaw)
@@ -225,6 +259,8 @@ CONFIG = TaskConfig(
     ),
     home_joints=tuple(OPEN),
     home_arm=tuple(wrist_pose_for_grasp((NOMINAL.x, NOMINAL.y, GRASP_HEIGHT + 0.15), GRASP_POINT)),
+    # The default camera turned 4 cm further along +x, so that the tray is in the view with the pliers.
+    camera=CameraConfig(pos=(0.30, -0.26, 0.27), target=(0.10, 0.02, 0.0)),
 )
 
 register_task(CONFIG)(PlierPicking)
