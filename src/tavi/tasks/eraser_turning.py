@@ -170,7 +170,9 @@ def squeeze_for(physics: Physics, margin: float = SQUEEZE_MARGIN) -> float:
     return float(a + b * physics.mass * GRAVITY / physics.friction + margin)
 
 
-PHYSICS = PhysicsRange(mass=(0.05, 0.35), friction=(0.35, 0.9), grip_base=3.0, grip_slope=1.0)
+#: Hidden physics of the eraser: 50-350 g (log-uniform), friction 0.35-0.9. The pinch holds it with a carry grip of
+#: about 0.45 N + 1.3 · m g / μ (measured at the least squeeze that succeeds, docs/tasks.md); nothing breaks.
+PHYSICS = PhysicsRange(mass=(0.05, 0.35), friction=(0.35, 0.9), grip_base=0.45, grip_slope=1.3)
 NOMINAL = Placement(0.06, 0.0, 0.0)
 CONFIG = TaskConfig(
     name="eraser_turning",

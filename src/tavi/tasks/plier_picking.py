@@ -234,8 +234,10 @@ def squeeze_for(physics: Physics, margin: float = SQUEEZE_MARGIN) -> float:
     return float(a + b * 2 * physics.mass * GRAVITY / physics.friction + margin)
 
 
-#: Hidden physics: each link 25-125 g (the pliers 50-250 g), friction 0.5-0.9.
-PHYSICS = PhysicsRange(mass=(0.025, 0.125), friction=(0.5, 0.9), grip_base=3.0, grip_slope=2.0)
+#: Hidden physics: each link 25-125 g (log-uniform; the pliers weigh 50-250 g), friction 0.5-0.9. The pinch carries
+#: them with a grip of about 0.1 N + 1.35 · m g / μ (m one link's; measured at the least squeeze that succeeds,
+#: docs/tasks.md); nothing breaks.
+PHYSICS = PhysicsRange(mass=(0.025, 0.125), friction=(0.5, 0.9), grip_base=0.1, grip_slope=1.35)
 NOMINAL = Placement(0.06, 0.0, 0.0)
 CONFIG = TaskConfig(
     name="plier_picking",
