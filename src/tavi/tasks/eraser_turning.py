@@ -1,10 +1,13 @@
 """Eraser turning (paper §IV-A): a whiteboard eraser lying flat on its felt must end lying on its opposite face.
 
-The expert turns it in two quarter turns: a thumb–index pinch end to end, a lift and a −90° roll of the wrist set
-the eraser down on its long side; the middle finger, curled down, then pushes its top edge over so that it falls
-onto its handle, felt up. The grip is the thumb's: it closes its top three joints (the paper's residual dims 13–15)
-onto the eraser's end against the index finger; the middle finger's last two joints (6, 7, the other residual
-dims) set where its tip meets the standing eraser.
+The expert turns it in two quarter turns: a thumb–index pinch end to end, a lift and a roll of the wrist past −90°
+set the eraser down on its long side, leaning towards its handle; the middle finger, curled down, then pushes its
+top edge over so that it falls onto its handle, felt up.
+
+The thumb is the stop at one end of the eraser and the index finger presses the eraser onto it; the squeeze is the
+index MCP's (dim 1). Of the paper's residual dims, the thumb's (13-15) change the pinch (closing thumb j1, dim 13,
+by 0.15 rad holds a 150 g eraser at μ 0.6 that the demonstration's squeeze drops), the middle finger's last two
+(6, 7) where its tip meets the standing eraser.
 """
 
 from __future__ import annotations
@@ -24,18 +27,18 @@ ERASER_HALF = (0.028, 0.02, 0.012)
 FELT_HALF = 0.004
 ERASER_MASS = 0.06
 
-# Scripted expert: the thumb is put behind one end of the eraser, the index finger pushes the eraser onto it, and
-# the thumb then squeezes.
+# Scripted expert: the thumb is put behind one end of the eraser, the index finger pushes the eraser onto it and
+# squeezes.
 _REST = [0.0, 0.1, 0.1, 0.1]
 #: The index finger where it presses the eraser onto the thumb (j1 a little past where it touches, 0.54 rad).
 _INDEX_CLOSED = [0.0, 0.6, 1.3, 0.97]
 _INDEX_OPEN = [0.0, 0.2, 0.6, 0.3]
 _THUMB_OPEN = [0.36, 1.16, 0.5, 0.5]
-#: The thumb behind the eraser's end (the squeeze adds to its joints 2 and 3).
+#: The thumb behind the eraser's end.
 _THUMB_BACKSTOP = [0.6, 1.16, 0.8, 1.4]
 #: The middle finger curled down to push (j0..j3): its tip points at the table below the palm.
 _MIDDLE_PUSH = [0.0, 1.45, 0.3, 0.2]
-#: Squeeze direction in joint space (16,): thumb j2 and j3 close.
+#: Squeeze direction in joint space (16,): the index finger's MCP (j1, dim 1) closes.
 SQUEEZE_DIRECTION = np.zeros(16)
 SQUEEZE_DIRECTION[1] = 1.0
 
@@ -45,15 +48,18 @@ PUSH = np.array(_INDEX_OPEN + _MIDDLE_PUSH + _REST + _THUMB_OPEN)
 
 
 def pinched_pose(squeeze: float) -> np.ndarray:
-    """The pinch: the index finger presses the eraser onto the thumb, whose joints 2 and 3 close ``squeeze`` rad
-    further (along :data:`SQUEEZE_DIRECTION`)."""
+    """The pinch: the index finger presses the eraser onto the thumb, its MCP ``squeeze`` rad further closed than
+    :data:`_INDEX_CLOSED` (along :data:`SQUEEZE_DIRECTION`)."""
     return np.array(_INDEX_CLOSED + _REST * 2 + _THUMB_BACKSTOP) + squeeze * SQUEEZE_DIRECTION
 
 
 GRASP_POINT = np.array([0.07, 0.045, -0.011])  # palm frame: between the thumb and index fingertips
 MIDDLE_TIP = np.array([0.1162, 0.0, 0.0069])  # palm frame: the middle fingertip in the PUSH pose
-APPROACH_BACK = 0.015  # m
-THUMB_GAP = 0.008  # m
+#: The hand comes down APPROACH_BACK m back along the pinch axis (the thumb clear of the eraser's end), then moves
+#: in to THUMB_GAP m short of the grasp point: the index finger pushes the eraser onto the thumb, so the first touch
+#: is a pad's (no unfelt contact reveals the mass to the joints before a pad feels the eraser).
+APPROACH_BACK = 0.015
+THUMB_GAP = 0.008
 GRASP_HEIGHT = 0.021
 LIFT_HEIGHT = 0.09
 ROLL = -np.pi / 2  # index side down, so the palm stays clear of the table

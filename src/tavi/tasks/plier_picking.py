@@ -2,8 +2,9 @@
 
 The pliers are two links on a hinge (its axis normal to the table while they lie flat), kept open by a spring, as
 spring-loaded pliers are. The expert puts the thumb behind the far handle and pushes the near handle towards it
-with the index finger: the pinch closes the pliers against their spring and lifts them. A pinch away from the
-links' centre of mass lets the pliers swing in the fingers, so the placement of the fingers must be precise.
+with the index finger: the pinch closes the pliers against their spring and lifts them. The pinch must cross both
+handles on the line through the links' centre of mass, within a few millimetres of the thumb's stop: finger
+placement must be precise (the demonstration replayed on pliers lying 2.5 cm away misses them).
 
 The paper's task ends with the pliers held in the hand. Here the hand puts them down on a low tray beside the
 table's work area and leaves the camera's view, so that the last frames (which the OT reward matches) show where
@@ -36,10 +37,10 @@ HINGE_REST = 0.0
 HINGE_CLOSED = -0.29
 HINGE_STIFFNESS = 0.3
 HINGE_DAMPING = 0.01
-HINGE_ARMATURE = 0.0
+HINGE_ARMATURE = 0.0  # kg m^2 (0.001 made no difference to the random soak)
 LINK_MASS = 0.04  # kg, each link (handle, neck and jaw)
 
-# Scripted expert: the eraser-turning pinch (thumb behind the far handle, index closing onto the near one).
+# Scripted expert: a thumb-index pinch as in eraser turning (thumb behind the far handle, index closing the near one).
 _REST = [0.0, 0.1, 0.1, 0.1]
 _INDEX_OPEN = [0.0, 0.2, 0.6, 0.3]
 #: The index finger where it touches the near handle of the closed pliers (its j1 measured at 0.74-0.78 rad).
@@ -61,8 +62,11 @@ def pinched_pose(squeeze: float) -> np.ndarray:
 
 
 GRASP_POINT = np.array([0.07, 0.045, -0.011])  # palm frame: between the thumb and index fingertips
-APPROACH_BACK = 0.015  # m
-THUMB_GAP = 0.008  # m
+#: The hand comes down APPROACH_BACK m back along the pinch axis (the thumb clear of the far handle), then moves in
+#: to THUMB_GAP m short of the grasp point: the index finger pushes the pliers onto the thumb, so the first touch
+#: is the index pad's (no unfelt contact reveals the mass to the joints before a pad feels the pliers).
+APPROACH_BACK = 0.015
+THUMB_GAP = 0.008
 GRASP_HEIGHT = 0.021
 LIFT_HEIGHT = 0.09
 TEST_LIFT = 0.012
