@@ -38,6 +38,10 @@ HINGE_CLOSED = -0.29
 HINGE_STIFFNESS = 0.3
 HINGE_DAMPING = 0.01
 HINGE_ARMATURE = 0.0  # kg m^2 (0.001 made no difference to the random soak)
+#: Damping of the pliers' free joint (N s/m, N m s/rad): air drag, negligible at the expert's speeds, but it stops a
+#: link struck by a random action from spinning up to rates (> 100 rad/s) at which the 2 ms step of the two-link
+#: chain diverges (seen in the random soak).
+FREE_DAMPING = 1e-4
 LINK_MASS = 0.04  # kg, each link (handle, neck and jaw)
 
 # Scripted expert: a thumb-index pinch as in eraser turning (thumb behind the far handle, index closing the near one).
@@ -108,7 +112,7 @@ class PlierPicking(Task):
             # The floor, 0.7 m below the table top: pliers knocked off the table land there instead of falling for
             # the rest of the episode (a two-link body falling for seconds gains speeds that make MuJoCo unstable).
             f'<geom name="floor" type="plane" pos="0 0 -0.7" size="2 2 0.1" rgba="0.3 0.3 0.3 1"/>'
-            f'<body name="plier" pos="0 0 {hz}"><freejoint name="plier"/>'
+            f'<body name="plier" pos="0 0 {hz}"><joint name="plier" type="free" damping="{FREE_DAMPING}"/>'
             f'{link(-1, "plier_a", h)}'
             f'<geom name="plier_pivot" type="cylinder" size="0.008 {hz + 0.001}" pos="0 {h} 0" mass="0.0001" '
             f'rgba="0.5 0.5 0.55 1" contype="0" conaffinity="0"/>'
@@ -177,9 +181,9 @@ class PlierPicking(Task):
         (slowly at first), carry them over the tray (easing in and out: a sudden start along the pinch axis shakes
         a light pinch open), set them down there, let go and leave the camera's view.
 
-        The squeeze is :func:`squeeze_for` the nominal physics with :data:`DEMO_MARGIN` (the demonstration's), or
-        with ``physics`` the one for those pliers (privileged)."""
-        sq = squeeze_for(self.config.nominal_physics, DEMO_MARGIN) if physics is None else squeeze_for(physics)
+        The squeeze is :data:`DEMO_SQUEEZE` (the demonstration's), or with ``physics`` :func:`squeeze_for` those
+        pliers (privileged)."""
+        sq = DEMO_SQUEEZE if physics is None else squeeze_for(physics)
         return self._plan(placement, sq)
 
     def _plan(self, placement: Placement, squeeze: float) -> ExpertPlan:
@@ -228,7 +232,9 @@ PINCH_Y = -0.033
 #: and the privileged expert's margin above it.
 _SQUEEZE_FIT = (-0.17, 0.065)
 SQUEEZE_MARGIN = 0.05
-DEMO_MARGIN = 0.01
+#: The demonstrator squeezes just enough for the nominal pliers: 0.015 rad above the least squeeze measured for
+#: them (−0.175 rad; the linear fit is conservative at light loads).
+DEMO_SQUEEZE = -0.16
 
 
 def squeeze_for(physics: Physics, margin: float = SQUEEZE_MARGIN) -> float:
