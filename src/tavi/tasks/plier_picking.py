@@ -40,8 +40,9 @@ HINGE_DAMPING = 0.01
 HINGE_ARMATURE = 0.0  # kg m^2 (0.001 made no difference to the random soak)
 #: Damping of the pliers' free joint (N s/m, N m s/rad): air drag, negligible at the expert's speeds, but it stops a
 #: link struck by a random action from spinning up to rates (> 100 rad/s) at which the 2 ms step of the two-link
-#: chain diverges (seen in the random soak).
-FREE_DAMPING = 1e-4
+#: chain diverges (seen in the random soak: 81 warnings in 100 000 steps without it and without the floor; with the
+#: floor, 1 in 40 000 at 1e-4; none in 40 000 at 1e-3).
+FREE_DAMPING = 1e-3
 LINK_MASS = 0.04  # kg, each link (handle, neck and jaw)
 
 # Scripted expert: a thumb-index pinch as in eraser turning (thumb behind the far handle, index closing the near one).
