@@ -657,7 +657,10 @@ def test_import_tavi_registers_the_gymnasium_ids_without_torch():
                 "ids = [i for i in gymnasium.registry if i.startswith('tavi/')]\n"
                 "print(sorted(ids), 'torch' in sys.modules)")
     assert r.returncode == 0, r.stderr
-    assert r.stdout.strip() == "['tavi/PegInsertion-v0', 'tavi/SpongeFlipping-v0'] False", r.stdout
+    from tavi.tasks import TASK_NAMES, env_id
+
+    assert r.stdout.strip() == f"{sorted(env_id(t) for t in TASK_NAMES)} False", r.stdout
+    assert "tavi/PegInsertion-v0" in r.stdout and "tavi/SpongeFlipping-v0" in r.stdout
 
 
 @pytest.mark.slow
