@@ -42,7 +42,8 @@ def test_expert_turns_the_eraser_at_nominal(env):
     assert env.data.xmat[bid].reshape(3, 3)[2, 2] < -0.9, "the felt should face up"
 
 
-@pytest.mark.parametrize("mass,friction", [(PHYSICS.mass[0], PHYSICS.friction[1]), (PHYSICS.mass[1], PHYSICS.friction[0])])
+@pytest.mark.parametrize("mass,friction", [(PHYSICS.mass[0], PHYSICS.friction[1]),
+                                           (PHYSICS.mass[1], PHYSICS.friction[0])])
 def test_privileged_expert_at_the_extremes_of_the_hidden_physics(env, mass, friction):
     cond = Condition(env.config.nominal, PHYSICS.make(mass, friction))
     assert run_episode(env, PrivilegedExpertPolicy(env), condition=cond, seed=1).success

@@ -53,7 +53,8 @@ def test_expert_puts_the_pliers_on_the_tray_at_nominal(env):
     assert HINGE_CLOSED - 0.01 < env.data.qpos[_hinge_adr(env)] < -0.05
 
 
-@pytest.mark.parametrize("mass,friction", [(PHYSICS.mass[0], PHYSICS.friction[1]), (PHYSICS.mass[1], PHYSICS.friction[0])])
+@pytest.mark.parametrize("mass,friction", [(PHYSICS.mass[0], PHYSICS.friction[1]),
+                                           (PHYSICS.mass[1], PHYSICS.friction[0])])
 def test_privileged_expert_at_the_extremes_of_the_hidden_physics(env, mass, friction):
     from tavi.tasks.touch import PrivilegedExpertPolicy
 

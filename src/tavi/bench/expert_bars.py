@@ -82,7 +82,8 @@ def soak(task: str, steps: int, seed: int = 0) -> dict:
             env.reset()
     collect()
     env.close()
-    return {"task": task, "steps": steps, "worst_violation_rad": round(worst, 4), "max_abs_joint_rad": round(largest, 4),
+    return {"task": task, "steps": steps, "worst_violation_rad": round(worst, 4),
+            "max_abs_joint_rad": round(largest, 4),
             "warnings": warned, "seconds": round(time.time() - t0, 1)}
 
 

@@ -118,7 +118,8 @@ class PlierPicking(Task):
             f'<geom name="plier_pivot" type="cylinder" size="0.008 {hz + 0.001}" pos="0 {h} 0" mass="0.0001" '
             f'rgba="0.5 0.5 0.55 1" contype="0" conaffinity="0"/>'
             f'<body name="plier_b" pos="0 {h} 0">'
-            f'<joint name="plier_hinge" type="hinge" axis="0 0 1" range="{HINGE_CLOSED} 0.35" stiffness="{HINGE_STIFFNESS}" '
+            f'<joint name="plier_hinge" type="hinge" axis="0 0 1" range="{HINGE_CLOSED} 0.35" '
+            f'stiffness="{HINGE_STIFFNESS}" '
             f'springref="{HINGE_REST}" damping="{HINGE_DAMPING}" armature="{HINGE_ARMATURE}"/>'
             f'{link(1, "plier_b", 0.0)}</body></body>'
         )
