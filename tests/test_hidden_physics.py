@@ -155,8 +155,10 @@ def test_a_broken_peg_is_a_failure_and_looks_broken():
         assert ep.broken and not ep.success
         bid = env.task.object_body_id(env.model)
         assert np.allclose(env.model.geom_rgba[env.model.geom_bodyid == bid][:, :3], 0.15)
-        # It crumbled out of the pinch: it lies on the table, not in the cup or the retracted hand.
+        # It was crushed (thinner) and fell out of the pinch: it lies on the table, not in the retracted hand.
         assert env.data.xpos[bid][2] < 0.05
+        geoms = env.model.geom_bodyid == bid
+        assert np.all(env.model.geom_size[geoms, 0] < 0.01)
         # The last frame shows it: the broken peg is dark where the intact one is red.
         red = lambda img: int(((img[..., 0] > 150) & (img[..., 1] < 90)).sum())  # noqa: E731
         assert red(ok.observations[-1]["image"]) > 20 and red(ep.observations[-1]["image"]) == 0
@@ -164,6 +166,7 @@ def test_a_broken_peg_is_a_failure_and_looks_broken():
         env.reset(seed=0, options={"condition": light})
         assert not env.broken and np.allclose(env.model.geom_rgba[env.model.geom_bodyid == bid][0, :3],
                                               (0.85, 0.2, 0.15))
+        assert env.model.geom_size[env.model.geom_bodyid == bid][0, 0] == pytest.approx(0.015)
     finally:
         env.close()
 

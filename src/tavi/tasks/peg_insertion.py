@@ -59,6 +59,7 @@ CUP_INNER_RADIUS = 0.032
 CUP_WALL = 0.006
 CUP_HEIGHT = 0.06
 BROKEN_FRICTION = 0.05
+BROKEN_RADIUS_FRACTION = 1 / 3
 #: The control step at which the tactile law reads the pads: the closing pinch has the peg's weight on the fingers.
 READ_STEP = 35
 
@@ -101,10 +102,12 @@ class PegInsertion(Task):
         return TactileLoadLaw(base_actions, self, w, read=READ_STEP)
 
     def mark_broken(self, model) -> None:
-        """A broken peg turns dark grey and crumbles out of the pinch (its friction drops to
-        :data:`BROKEN_FRICTION`): it falls wherever it broke, so the final frames show it out of the cup."""
+        """A broken peg is crushed: dark grey, a third of its radius, its friction down to :data:`BROKEN_FRICTION`.
+        It falls out of the pinch wherever it broke, so the final frames never show it in the cup."""
         super().mark_broken(model)
-        model.geom_friction[np.flatnonzero(model.geom_bodyid == self.object_body_id(model)), 0] = BROKEN_FRICTION
+        geoms = np.flatnonzero(model.geom_bodyid == self.object_body_id(model))
+        model.geom_friction[geoms, 0] = BROKEN_FRICTION
+        model.geom_size[geoms, 0] = PEG_RADIUS * BROKEN_RADIUS_FRACTION
 
     def _peg_qpos_adr(self, model) -> int:
         jid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, "peg")

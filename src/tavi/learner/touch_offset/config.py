@@ -23,7 +23,7 @@ class TouchOffsetConfig:
 
     touch_threshold: float = 0.5
     read_delay: int = 3
-    space: Literal["grip", "mask"] = "grip"
+    space: Literal["grip", "mask"] = "mask"
     ucb_beta: float = 1.5
     min_offset_length_scale: float = 0.15
     shift_prior: float = 20.0
