@@ -331,9 +331,11 @@ def test_every_registered_learner_is_an_agent_and_round_trips_its_acting_part():
     from tavi.envs.scene import CameraConfig
 
     task = make_task("sponge_flipping")
-    setup = LearnerSetup(obs_dim=7, mask=task.config.offset_mask.astype(float),
+    setup = LearnerSetup(obs_dim=60, mask=task.config.offset_mask.astype(float),
                          demo_first_image=np.zeros((8, 8, 3), np.uint8), camera=asdict(CameraConfig()),
-                         object_height=0.02, arm_offset_scale=0.04, reward_scale=RewardScale())
+                         object_height=0.02, arm_offset_scale=0.04, reward_scale=RewardScale(),
+                         demo_touch=np.r_[np.zeros(30), np.full(40, 2.0), np.zeros(25)], tactile_slice=(10, 55),
+                         grip_direction=task.grip_direction)
     for name in LEARNERS:
         agent = make_agent(TrainConfig(learner=name), setup)
         assert isinstance(agent, Agent), name
