@@ -135,15 +135,16 @@ def test_every_training_episode_is_saved_as_a_demo_file(image_encoder, tmp_path)
 
 # ------------------------------------------------------------------------------------------ human reset / success
 def test_human_reset_and_success_reach_the_trainer(image_encoder, tmp_path, monkeypatch):
-    # the demo's episode and one training episode: Enter for each reset, then the success labels
-    monkeypatch.setattr(sys, "stdin", io.StringIO("\ny\n\nmaybe\nn\n"))
+    # one training episode (the demonstration is recorded by the scripted expert in simulation, no operator): Enter
+    # for the reset, then a bad and a good success label
+    monkeypatch.setattr(sys, "stdin", io.StringIO("\nmaybe\nn\n"))
     prompts = io.StringIO()
     monkeypatch.setattr(sys, "stderr", prompts)
     tr = train_tavi(_cfg(image_encoder, reset="human", success="human"), tmp_path / "run", progress=False,
                     max_episodes=1)
     text = prompts.getvalue()
-    assert text.count("reset the peg_insertion scene: object at x=") == 2
-    assert "please answer y or n" in text and text.count("success? [y/n]") == 3
+    assert text.count("reset the peg_insertion scene: object at x=") == 1
+    assert "please answer y or n" in text and text.count("success? [y/n]") == 2
     assert tr.history[0]["success"] is False and tr.history[0]["physics"] is None  # a real scene's is unknown
     saved = json.loads((tmp_path / "run" / "config.json").read_text())
     assert saved["reset"] == saved["success"] == "human"
