@@ -96,18 +96,12 @@ def first_image_check(task: str, variation: str) -> dict:
 def fit_thumb_load(env, base: np.ndarray, read: int = 36, joint: int = 14, n: int = 24, seed: int = 1000):
     """Least-squares fit mass = a + b · (thumb servo error at step ``read``) under open-loop replay, on ``n``
     training conditions of the env's regime (seed ``seed``)."""
-    rng = np.random.default_rng(seed)
-    xs, ys = [], []
-    for i in range(n):
-        c = env.task.sample_condition(rng)
-        obs, _ = env.reset(seed=seed + i, options={"condition": c})
-        for t in range(read):
-            obs, *_ = env.step(base[t])
-        xs.append(float(base[read - 1][joint] - obs["hand_joints"][joint]))
-        ys.append(c.physics.mass)
-    A = np.c_[np.ones(n), xs]
-    coef, *_ = np.linalg.lstsq(A, np.asarray(ys), rcond=None)
-    rms = float(np.sqrt(np.mean((A @ coef - ys) ** 2)))
+    from tavi.tasks.touch import fit_replay_law
+
+    def servo_error(obs):
+        return [1.0, float(base[read - 1][joint] - obs["hand_joints"][joint])]
+
+    coef, rms = fit_replay_law(env, base, read, servo_error, lambda physics: physics.mass, n, seed)
     return (float(coef[0]), float(coef[1])), rms
 
 

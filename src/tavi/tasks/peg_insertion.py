@@ -26,25 +26,20 @@ BACKSTOP = np.array(_FINGERS_OPEN * 2 + _REST + _THUMB_BACKSTOP)
 #: ``s`` (rad) puts both servos ``s`` past where they touch the peg: grip ≈ kp · s / lever per side.
 SQUEEZE_DIRECTION = np.zeros(16)
 SQUEEZE_DIRECTION[5], SQUEEZE_DIRECTION[13] = 1.0, -1.0
-#: The squeeze (rad) when the physics define no grip (the demonstration uses :func:`squeeze_for` the nominal peg,
-#: which is light and grippy: too light a grip for most pegs).
-NOMINAL_SQUEEZE = 0.0
 
 
-def pressed_pose(squeeze: float = NOMINAL_SQUEEZE) -> np.ndarray:
+def pressed_pose(squeeze: float) -> np.ndarray:
     """Index and middle finger pushed onto the thumb backstop, the middle finger ``squeeze`` past the peg."""
     q = np.array(_FINGERS_CLOSED + _MIDDLE_TOUCH + _REST + _THUMB_BACKSTOP)
     q[5] += squeeze
     return q
 
 
-def closed_pose(squeeze: float = NOMINAL_SQUEEZE) -> np.ndarray:
+def closed_pose(squeeze: float) -> np.ndarray:
     """The pinch: thumb and middle finger each ``squeeze`` rad past where they touch the peg."""
     return np.array(_FINGERS_CLOSED + _MIDDLE_TOUCH + _REST + _THUMB_TOUCH) + squeeze * SQUEEZE_DIRECTION
 
 
-PRESSED = pressed_pose()
-CLOSED = closed_pose()
 GRASP_POINT = np.array([0.07, 0.0, 0.0])  # palm frame: 7 cm palmar of the knuckles, where thumb and middle meet
 GRASP_HEIGHT = 0.05
 TEST_LIFT = 0.012  # the lift starts slowly: 1.2 cm in 0.6 s, time for a slipping grip to be felt and firmed
@@ -148,10 +143,10 @@ class PegInsertion(Task):
         """Reach over the peg, put the thumb behind it, push it onto the thumb with index and middle finger,
         squeeze, lift (slowly at first), carry it over the cup, lower and let go.
 
-        The hand closes on the peg with the same light pinch (:data:`CLOSE_SQUEEZE`) whatever the peg; the squeeze
-        it carries with is set during the weighing lift, when the peg's weight has come onto the fingers: the
-        demonstration's :data:`DEMO_SQUEEZE` without ``physics``, or with it :func:`squeeze_for` that peg
-        (privileged)."""
+        The hand presses the peg onto the thumb with the same light squeeze (:data:`CLOSE_SQUEEZE`) whatever the
+        peg; the squeeze it carries with comes in with the closing pinch, as the peg's weight comes onto the fingers
+        (the pads feel it by step 35, :data:`READ_STEP`): the demonstration's :data:`DEMO_SQUEEZE` without
+        ``physics``, or with it :func:`squeeze_for` that peg (privileged)."""
         sq = DEMO_SQUEEZE if physics is None else squeeze_for(physics)
         return self._plan(placement, sq)
 
@@ -186,7 +181,7 @@ class PegInsertion(Task):
 #: expert's plan, docs/touch.md), and the privileged expert's margin above it.
 _SQUEEZE_FIT = (-0.08, 0.096)
 SQUEEZE_MARGIN = 0.03
-#: The squeeze (rad past the touch) of the pinch that closes on the peg, the same for every peg and plan.
+#: The squeeze (rad past the touch) of the press onto the thumb, the same for every peg and plan.
 CLOSE_SQUEEZE = -0.04
 #: The demonstrator carries with a light squeeze, enough for the nominal (light, grippy) peg.
 DEMO_SQUEEZE = -0.04

@@ -145,10 +145,10 @@ class TactileLoadLaw:
         return a
 
 
-def fit_pad_load(env, base_actions: np.ndarray, target, read: int = 35, n: int = 40, seed: int = 1000):
-    """Least-squares weights w (4,) of ``target(physics)`` (the privileged squeeze, rad) on :func:`pad_load` at step
-    ``read`` of the open-loop replay of ``base_actions``, over ``n`` training conditions of ``env``'s regime drawn
-    with ``seed`` (never the evaluation conditions); returns (w, rms error in rad)."""
+def fit_replay_law(env, base_actions: np.ndarray, read: int, feature, target, n: int, seed: int):
+    """Least-squares weights w of ``target(physics)`` on ``feature(obs, base_actions)`` (a vector with its constant
+    term) read at step ``read`` of the open-loop replay of ``base_actions``, over ``n`` training conditions of
+    ``env``'s regime drawn with ``seed`` (never the evaluation conditions); returns (w, rms error)."""
     rng = np.random.default_rng(seed)
     xs, ys = [], []
     for i in range(n):
@@ -156,11 +156,17 @@ def fit_pad_load(env, base_actions: np.ndarray, target, read: int = 35, n: int =
         obs, _ = env.reset(seed=seed + i, options={"condition": c})
         for t in range(read):
             obs, *_ = env.step(base_actions[t])
-        xs.append(pad_load(obs["tactile"]))
+        xs.append(feature(obs))
         ys.append(target(c.physics))
-    A = np.asarray(xs)
+    A = np.asarray(xs, dtype=np.float64)
     coef, *_ = np.linalg.lstsq(A, np.asarray(ys), rcond=None)
     return coef, float(np.sqrt(np.mean((A @ coef - ys) ** 2)))
+
+
+def fit_pad_load(env, base_actions: np.ndarray, target, read: int = 35, n: int = 40, seed: int = 1000):
+    """Weights w (4,) of ``target(physics)`` (the privileged squeeze, rad) on :func:`pad_load` at step ``read``
+    (:func:`fit_replay_law`); returns (w, rms error in rad)."""
+    return fit_replay_law(env, base_actions, read, lambda obs: pad_load(obs["tactile"]), target, n, seed)
 
 
 def grip_direction(task: Task) -> np.ndarray | None:
