@@ -53,6 +53,25 @@ def test_the_context_is_the_pads_at_the_read_step():
     assert _agent(tactile_slice=None).context(vec).tolist() == [0.0]
 
 
+def test_the_context_reads_the_normalised_block_back_in_newtons():
+    # a pad that hardly moved in the demonstration (std 0.5 N) and one that carried the load (std 4 N): the same
+    # 2 N on each must count the same, not 8 times more on the quiet pad
+    mean, std = np.zeros(45), np.full(45, 0.5)
+    std[2::3][0], mean[2::3][0] = 4.0, 1.0  # pad 0's normal force
+    agent = TouchOffsetAgent(60, 23, CFG, mask=MASK, seed=0, demo_touch=TOUCH, tactile_slice=(10, 55),
+                             tactile_stats=(mean, std))
+    raw = np.zeros(45)
+    raw[2], raw[5] = 3.0, 2.0  # 3 N on pad 0, 2 N on pad 1
+    vec = np.zeros(60)
+    vec[10:55] = (raw - mean) / std
+    np.testing.assert_allclose(agent.context(vec), [0.0, 0.0, 5.0])
+    clone = TouchOffsetAgent.from_policy_state(agent.policy_state())
+    np.testing.assert_allclose(clone.context(vec), [0.0, 0.0, 5.0])
+    with pytest.raises(ValueError, match="tactile_stats"):
+        TouchOffsetAgent(60, 23, CFG, mask=MASK, demo_touch=TOUCH, tactile_slice=(10, 55),
+                         tactile_stats=(np.zeros(3), np.ones(3)))
+
+
 @pytest.mark.slow
 def test_the_bandit_learns_which_offset_pays_for_which_feel():
     """Payoff: the squeeze offset on dim 5 should equal the felt load (context); after enough episodes the

@@ -52,6 +52,8 @@ class LearnerSetup:
         tactile_slice: (start, stop) of the raw per-pad (x, y, z) force sums in the policy input, or None (no
             tactile input, or an encoded one).
         grip_direction: (16,) the task's squeeze direction in joint space (``Task.grip_direction``), or None.
+        tactile_stats: (mean, std), each (stop - start,), of the normalisation of that tactile block (the policy
+            input holds ``(raw - mean) / std``, clipped), or None: how a learner reads forces in newtons back.
     """
 
     obs_dim: int
@@ -66,6 +68,7 @@ class LearnerSetup:
     demo_touch: np.ndarray | None = None
     tactile_slice: tuple[int, int] | None = None
     grip_direction: np.ndarray | None = None
+    tactile_stats: tuple[np.ndarray, np.ndarray] | None = None
 
 
 @runtime_checkable

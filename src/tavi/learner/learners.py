@@ -56,7 +56,8 @@ def _touch_offset(cfg, setup: LearnerSetup, mask: np.ndarray) -> TouchOffsetAgen
                              "mask or set residual_dims")
         direction = d / np.abs(d).max()
     return TouchOffsetAgent(setup.obs_dim, ACTION_DIM, cfg.touch_offset, mask=mask, seed=setup.seed,
-                            demo_touch=setup.demo_touch, tactile_slice=setup.tactile_slice, direction=direction)
+                            demo_touch=setup.demo_touch, tactile_slice=setup.tactile_slice, direction=direction,
+                            tactile_stats=setup.tactile_stats)
 
 
 #: learner name -> (config, setup) -> agent. "drqv2": the paper's per-step residual on the run's whole offset mask;

@@ -181,6 +181,7 @@ class TaviTrainer:
                                   arm_offset_scale=self.task.config.arm_offset_scale, reward_scale=self.reward_scale,
                                   demo_touch=demo_touch(obs[:len(self.demo_actions)]),
                                   tactile_slice=self._raw_tactile_slice(tactile_enc),
+                                  tactile_stats=self._raw_tactile_stats(tactile_enc),
                                   grip_direction=getattr(self.task, "grip_direction", None))
         self.agent = make_agent(c, self.setup)
         self.place_rng = np.random.default_rng(c.seed + 2)  # training conditions (placement, hidden physics)
@@ -219,6 +220,13 @@ class TaviTrainer:
             return None
         sl = self.features.block_slice("tactile")
         return sl.start, sl.stop
+
+    def _raw_tactile_stats(self, tactile_enc) -> tuple[np.ndarray, np.ndarray] | None:
+        """The (mean, std) normalisation of that raw tactile block, or None."""
+        if self._raw_tactile_slice(tactile_enc) is None:
+            return None
+        mean, std = self.features.stats["tactile"]
+        return np.asarray(mean, np.float64), np.asarray(std, np.float64)
 
     def base_action(self, t: int) -> np.ndarray:
         return self.demo_actions[min(t, len(self.demo_actions) - 1)]

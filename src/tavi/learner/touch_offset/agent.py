@@ -8,8 +8,10 @@ context felt rather than seen:
 * **when**: from the expert demonstration's pads (:class:`LearnerSetup.demo_touch`, the demo's total normal force per
   step): the offset is chosen ``read_delay`` steps after the demo's first touch and applied while the demo touches
   the object (zero before and after: the reach and the release stay the demonstration's);
-* **context**: the policy input's tactile block at that step (the per-pad x, y, z force sums, normalised), summed
-  over the pads per axis (3,): total shear along the pads' x and y and total normal force, in normalised units.
+* **context**: the policy input's tactile block at that step (the per-pad x, y, z force sums), read back in newtons
+  (un-normalised with the block's statistics) and summed over the pads per axis (3,): total shear along the pads'
+  x and y and total normal force (N). Summing the *normalised* forces would weigh each pad by one over its spread
+  in the demonstration, so the pads that carry the load would count least.
   Without a tactile input (``--method avi``) the context is empty and the bandit learns one offset for all;
 * **what it moves**: with ``direction`` (the task's grip direction on the run's hand dims, ``Task.grip_direction``)
   one number, the squeeze along it; without, one offset per hand dim of the run's mask;
@@ -53,11 +55,14 @@ class TouchOffsetAgent:
             input: an empty context).
         direction: (action_dim,) the squeeze direction in actor units, zero off ``mask`` (entries in [-1, 1]), or
             None: one offset per dim of ``mask``.
+        tactile_stats: (mean, std) of the tactile block's normalisation (:attr:`LearnerSetup.tactile_stats`): the
+            context reads ``vec * std + mean`` (N). None: the block holds forces in newtons as it is.
     """
 
     def __init__(self, obs_dim: int, action_dim: int, config: TouchOffsetConfig = TouchOffsetConfig(),
                  mask: np.ndarray | None = None, seed: int = 0, demo_touch=None,
-                 tactile_slice: tuple[int, int] | None = None, direction=None, device: str | None = None):
+                 tactile_slice: tuple[int, int] | None = None, direction=None, tactile_stats=None,
+                 device: str | None = None):
         if demo_touch is None:
             raise ValueError("the touch_offset learner needs the demonstration's per-step pad forces")
         self.config = config
@@ -67,6 +72,13 @@ class TouchOffsetAgent:
         self.tactile_slice = None if tactile_slice is None else (int(tactile_slice[0]), int(tactile_slice[1]))
         if self.tactile_slice is not None and (self.tactile_slice[1] - self.tactile_slice[0]) % 3:
             raise ValueError(f"the tactile block {self.tactile_slice} is not per-pad (x, y, z) forces")
+        self.tactile_stats = None
+        if tactile_stats is not None:
+            mean, std = (np.asarray(v, np.float64).reshape(-1) for v in tactile_stats)
+            n = 0 if self.tactile_slice is None else self.tactile_slice[1] - self.tactile_slice[0]
+            if mean.shape != (n,) or std.shape != (n,):
+                raise ValueError(f"tactile_stats must be two ({n},) arrays (the tactile block's mean and std)")
+            self.tactile_stats = (mean, std)
         mask = np.ones(action_dim) if mask is None else np.asarray(mask, np.float64)
         self.direction = None
         if direction is not None:
@@ -84,11 +96,14 @@ class TouchOffsetAgent:
         self._t = 0
 
     def context(self, vec: np.ndarray) -> np.ndarray:
-        """(3,) per-axis sums over the pads of the tactile block of ``vec``, or (1,) zeros without one."""
+        """(3,) per-axis sums over the pads of the tactile block of ``vec`` (N), or (1,) zeros without one."""
         if self.tactile_slice is None:
             return np.zeros(1)
         a, b = self.tactile_slice
-        return np.asarray(vec, np.float64)[a:b].reshape(-1, 3).sum(0)
+        x = np.asarray(vec, np.float64)[a:b]
+        if self.tactile_stats is not None:
+            x = x * self.tactile_stats[1] + self.tactile_stats[0]
+        return x.reshape(-1, 3).sum(0)
 
     # ------------------------------------------------------------------------------------------------ acting
     def episode_start(self, start: EpisodeStart | None = None, train: bool = True) -> None:
@@ -133,6 +148,8 @@ class TouchOffsetAgent:
                               "config": self.config.to_dict(), "demo_touch": self.demo_touch.tolist(),
                               "tactile_slice": None if self.tactile_slice is None else list(self.tactile_slice),
                               "direction": None if self.direction is None else self.direction.tolist(),
+                              "tactile_stats": None if self.tactile_stats is None
+                              else [v.tolist() for v in self.tactile_stats],
                               "mask": self.mask.tolist(), "bandit": self.bandit.policy_state()})
 
     @classmethod
@@ -141,7 +158,8 @@ class TouchOffsetAgent:
         agent = cls(int(s["obs_dim"]), int(s["action_dim"]), TouchOffsetConfig(**s["config"]),
                     mask=np.asarray(s["mask"]), seed=int(b["seed"]) - 11, demo_touch=np.asarray(s["demo_touch"]),
                     tactile_slice=None if s["tactile_slice"] is None else tuple(s["tactile_slice"]),
-                    direction=None if s["direction"] is None else np.asarray(s["direction"]))
+                    direction=None if s["direction"] is None else np.asarray(s["direction"]),
+                    tactile_stats=s.get("tactile_stats"))
         agent.bandit = HeldOffsetAgent.from_policy_state(b, device)
         return agent
 
