@@ -9,6 +9,7 @@ import pkgutil
 from .base import (
     ACTION_DIM,
     ACTION_NAMES,
+    ORIGINAL_OBJECT,
     VARIATIONS,
     Condition,
     ExpertPlan,
@@ -18,9 +19,10 @@ from .base import (
     PlacementRange,
     Task,
     TaskConfig,
+    TaskObject,
 )
 from .camera import CameraConfig
-from .registry import _REGISTRY, env_id, make_task, register_task, task_names
+from .registry import _REGISTRY, check_object, env_id, make_task, object_names, register_task, task_names
 
 _NOT_TASKS = {"base", "camera", "common", "geometry", "registry", "touch"}
 for _m in pkgutil.iter_modules(__path__):
@@ -35,6 +37,7 @@ __all__ = [
     "ACTION_DIM",
     "ACTION_NAMES",
     "DEFAULT_TASK",
+    "ORIGINAL_OBJECT",
     "TASK_NAMES",
     "VARIATIONS",
     "CameraConfig",
@@ -46,7 +49,10 @@ __all__ = [
     "PlacementRange",
     "Task",
     "TaskConfig",
+    "TaskObject",
+    "check_object",
     "env_id",
     "make_task",
+    "object_names",
     "register_task",
 ]

@@ -11,7 +11,7 @@ import abc
 import hashlib
 import inspect
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Callable
 
@@ -27,6 +27,8 @@ ACTION_NAMES: tuple[str, ...] = JOINT_NAMES + ("arm_x", "arm_y", "arm_z", "arm_q
 #: and ``full`` (hidden physics and the task's full placement ranges).
 VARIATIONS: tuple[str, ...] = ("physics", "full")
 GRAVITY = 9.81
+#: The name of every task's own object (the one its expert demonstration is recorded on).
+ORIGINAL_OBJECT = "original"
 
 
 @dataclass(frozen=True)
@@ -142,6 +144,25 @@ class Condition:
     physics: Physics
 
 
+@dataclass(frozen=True)
+class TaskObject:
+    """One object a task can be run with (paper §IV-F: the manipulated object swapped for a new one that differs in
+    shape, colour and inertia). A task with variants lists them in ``TaskConfig.objects``, the original first
+    (named :data:`ORIGINAL_OBJECT`), as a subclass of this with the task's own geometry fields.
+
+    Attributes:
+        name: the ``--object`` name.
+        description: one line: what differs from the original.
+        physics_range: the object's hidden-physics distribution (None: the task's ``physics_range``).
+        nominal_physics: the object's physics when none is drawn (None: the task's ``nominal_physics``).
+    """
+
+    name: str
+    description: str = ""
+    physics_range: "PhysicsRange | None" = None
+    nominal_physics: "Physics | None" = None
+
+
 def _mask(dims: tuple[int, ...]) -> tuple[bool, ...]:
     return tuple(i in dims for i in range(ACTION_DIM))
 
@@ -173,6 +194,8 @@ class TaskConfig:
         jitter_placements: the placement distribution of the ``physics`` regime (small jitter around nominal).
         jitter_eval_placements: the 10 evaluation placements of the ``physics`` regime.
         camera: the fixed camera's pose (its resolution is set by the environment).
+        objects: the objects the task can be run with (:class:`TaskObject`, the original first); empty: the task
+            has only its original object.
     """
 
     name: str
@@ -196,6 +219,7 @@ class TaskConfig:
     jitter_placements: PlacementRange = PlacementRange(dx=(-0.004, 0.004), dy=(-0.004, 0.004))
     jitter_eval_placements: tuple[Placement, ...] = ()
     camera: CameraConfig = CameraConfig()
+    objects: tuple[TaskObject, ...] = ()
 
     def __post_init__(self):
         if len(self.eval_placements) != 10:
@@ -207,6 +231,24 @@ class TaskConfig:
         if self.jitter_eval_placements and len(self.jitter_eval_placements) != 10:
             raise ValueError(f"task {self.name}: expected 10 jitter evaluation placements, "
                              f"got {len(self.jitter_eval_placements)}")
+        names = [o.name for o in self.objects]
+        if self.objects and (names[0] != ORIGINAL_OBJECT or len(set(names)) != len(names)):
+            raise ValueError(f"task {self.name}: objects must have distinct names, {ORIGINAL_OBJECT!r} first; "
+                             f"got {names}")
+
+    @property
+    def object_names(self) -> tuple[str, ...]:
+        """The ``--object`` names of the task, the original first."""
+        return tuple(o.name for o in self.objects) or (ORIGINAL_OBJECT,)
+
+    def check_object(self, name: str) -> str:
+        """``name`` if it is one of the task's objects, else a ValueError that lists them in one line."""
+        if name in self.object_names:
+            return name
+        if not self.objects:
+            raise ValueError(f"task {self.name} has no object variants: --object must be {ORIGINAL_OBJECT!r}, "
+                             f"got {name!r}")
+        raise ValueError(f"unknown object {name!r} for task {self.name}; its objects: {', '.join(self.object_names)}")
 
     @property
     def offset_mask(self) -> np.ndarray:
@@ -237,13 +279,24 @@ class Task(abc.ABC):
         config: the task's settings.
         variation: ``"physics"`` or ``"full"`` (:data:`VARIATIONS`): which placement distribution and evaluation
             placements :meth:`sample_condition` and :meth:`eval_conditions` use. Both sample hidden physics.
+        object: which of ``config.objects`` the scene holds (:data:`ORIGINAL_OBJECT` by default). Its
+            ``physics_range`` / ``nominal_physics``, when given, replace the config's (so ``self.config`` is the
+            task's configuration for that object); the task's geometry reads :attr:`object`.
     """
 
     config: TaskConfig
 
-    def __init__(self, config: TaskConfig, variation: str = "full"):
+    def __init__(self, config: TaskConfig, variation: str = "full", object: str = ORIGINAL_OBJECT):
         if variation not in VARIATIONS:
             raise ValueError(f"variation must be one of {', '.join(VARIATIONS)}, got {variation!r}")
+        config.check_object(object)
+        self.object_name = object
+        #: The object's :class:`TaskObject` (None for a task without variants).
+        self.object: TaskObject | None = next((o for o in config.objects if o.name == object), None)
+        o = self.object
+        if o is not None and (o.physics_range is not None or o.nominal_physics is not None):
+            config = replace(config, physics_range=o.physics_range or config.physics_range,
+                             nominal_physics=o.nominal_physics or config.nominal_physics)
         self.config = config
         self.variation = variation
 
@@ -360,6 +413,8 @@ class Task(abc.ABC):
                 h.update(Path(f).read_bytes())
         h.update(repr(self.config).encode())
         h.update(self.variation.encode())
+        if self.object_name != ORIGINAL_OBJECT:
+            h.update(self.object_name.encode())
         return h.hexdigest()[:12]
 
 

@@ -14,7 +14,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from .._mujoco import mujoco
-from .base import GRAVITY, ExpertPlan, Physics, PhysicsRange, Placement, PlacementRange, Task, TaskConfig
+from .base import (GRAVITY, ORIGINAL_OBJECT, ExpertPlan, Physics, PhysicsRange, Placement, PlacementRange, Task,
+                   TaskConfig, TaskObject)
 from .camera import CameraConfig
 from .common import ring_offsets, touches_hand
 from .geometry import mat_to_quat, rot_z, wrist_pose_for_grasp
@@ -50,11 +51,43 @@ TOP_RGBA = "0.25 0.55 0.85 1"
 LOWER_RGBA = "0.9 0.9 0.85 1"
 
 
-def _bowl_geoms(prefix: str, rgba: str, mass: float, priority: int, floor_body: str | None = None) -> str:
+@dataclass(frozen=True)
+class BowlObject(TaskObject):
+    """A top bowl (paper §IV-F's new objects): its wall's shape and its colour; the hidden physics of
+    :class:`TaskObject`. The lower bowl is always the original's; every top bowl stands on the same foot on its
+    floor (so the cling is the same) and must clear the lower bowl's rim collar (inner radius
+    ``R_RIM - WALL_THICKNESS``).
+
+    Attributes:
+        r_foot, r_rim: outer radius (m) of the wall at its foot and at the rim.
+        wall_height: the flared wall's height (m); the rim collar above it is :data:`COLLAR_HEIGHT` high.
+        rgba: colour.
+        grasp_shift: (x, z) m: where this bowl's near collar is, from the original's (x, world frame; z its
+            height). The scripted expert's pinch follows it; the original demonstration knows nothing of it.
+    """
+
+    r_foot: float = R_FOOT
+    r_rim: float = R_RIM
+    wall_height: float = WALL_HEIGHT
+    rgba: str = TOP_RGBA
+    grasp_shift: tuple[float, float] = (0.0, 0.0)
+
+    @property
+    def rim_height(self) -> float:
+        """m; the rim above the bowl's frame (the bottom of its foot)."""
+        return FOOT_HEIGHT + self.wall_height + COLLAR_HEIGHT
+
+
+_LOWER = BowlObject("lower", rgba=LOWER_RGBA)
+
+
+def _bowl_geoms(prefix: str, bowl: BowlObject, mass: float, priority: int, floor_body: str | None = None) -> str:
     """Geoms of one bowl (in its frame); with ``floor_body`` the floor is a welded child body of that name.
     ``priority``: contact priority (the higher one's friction is that of a contact)."""
-    slab_len = WALL_HEIGHT / np.cos(_SLOPE)
-    half_chord = R_RIM * np.tan(np.pi / N_SLABS) + 0.001
+    rgba, r_foot, r_rim, wall_height = bowl.rgba, bowl.r_foot, bowl.r_rim, bowl.wall_height
+    slope = np.arctan2(r_rim - r_foot, wall_height)  # the wall's angle from vertical (rad)
+    slab_len = wall_height / np.cos(slope)
+    half_chord = r_rim * np.tan(np.pi / N_SLABS) + 0.001
     slab_mass = 0.3 * mass / N_SLABS
     common = f'friction="1 0.01 0.001" condim="4" priority="{priority}"'
     parts = [
@@ -63,16 +96,16 @@ def _bowl_geoms(prefix: str, rgba: str, mass: float, priority: int, floor_body: 
     ]
     for k in range(N_SLABS):
         a = 2 * np.pi * k / N_SLABS
-        r_c = R_RIM - WALL_THICKNESS / 2
+        r_c = r_rim - WALL_THICKNESS / 2
         parts.append(
             f'<geom name="{prefix}_collar{k}" type="box" size="{WALL_THICKNESS / 2} {half_chord:.5f} {COLLAR_HEIGHT / 2}" '
-            f'pos="{r_c * np.cos(a):.5f} {r_c * np.sin(a):.5f} {FOOT_HEIGHT + WALL_HEIGHT + COLLAR_HEIGHT / 2:.5f}" '
+            f'pos="{r_c * np.cos(a):.5f} {r_c * np.sin(a):.5f} {FOOT_HEIGHT + wall_height + COLLAR_HEIGHT / 2:.5f}" '
             f'euler="0 0 {a:.5f}" mass="{0.3 * mass / N_SLABS:.5f}" rgba="{rgba}" {common}/>'
         )
-        r_mid = (R_FOOT + R_RIM) / 2 - WALL_THICKNESS / 2 / np.cos(_SLOPE)
-        R = rot_z(a) @ np.array([[np.cos(_SLOPE), 0, np.sin(_SLOPE)], [0, 1, 0], [-np.sin(_SLOPE), 0, np.cos(_SLOPE)]])
+        r_mid = (r_foot + r_rim) / 2 - WALL_THICKNESS / 2 / np.cos(slope)
+        R = rot_z(a) @ np.array([[np.cos(slope), 0, np.sin(slope)], [0, 1, 0], [-np.sin(slope), 0, np.cos(slope)]])
         q = mat_to_quat(R)
-        pos = (r_mid * np.cos(a), r_mid * np.sin(a), FOOT_HEIGHT + WALL_HEIGHT / 2)
+        pos = (r_mid * np.cos(a), r_mid * np.sin(a), FOOT_HEIGHT + wall_height / 2)
         parts.append(
             f'<geom name="{prefix}_wall{k}" type="box" size="{WALL_THICKNESS / 2} {half_chord:.5f} {slab_len / 2:.5f}" '
             f'pos="{pos[0]:.5f} {pos[1]:.5f} {pos[2]:.5f}" quat="{q[0]:.6f} {q[1]:.6f} {q[2]:.6f} {q[3]:.6f}" '
@@ -83,7 +116,7 @@ def _bowl_geoms(prefix: str, rgba: str, mass: float, priority: int, floor_body: 
         f'<geom name="{prefix}_floor" type="box" size="{FLOOR_HALF} {FLOOR_HALF} {thick / 2:.5f}" '
         f'pos="0 0 {FOOT_HEIGHT + thick / 2:.5f}" mass="{0.2 * mass:.5f}" rgba="{rgba}" {common}'
     )
-    disk = (f'<geom type="cylinder" size="{R_FOOT - 0.002} {FLOOR_THICKNESS / 2 - 0.0005}" '
+    disk = (f'<geom type="cylinder" size="{r_foot - 0.002} {FLOOR_THICKNESS / 2 - 0.0005}" '
             f'pos="0 0 {FOOT_HEIGHT + FLOOR_THICKNESS / 2}" contype="0" conaffinity="0" mass="0" rgba="{rgba}"/>')
     if floor_body is None:
         parts.append(floor + "/>")
@@ -126,10 +159,15 @@ class BowlUnstacking(Task):
     def objects_xml(self) -> str:
         return (
             f'<body name="lower_bowl"><freejoint name="lower_bowl"/>'
-            f'{_bowl_geoms("lower", LOWER_RGBA, LOWER_MASS, 1, floor_body="lower_floor")}</body>'
+            f'{_bowl_geoms("lower", _LOWER, LOWER_MASS, 1, floor_body="lower_floor")}</body>'
             f'<body name="bowl"><freejoint name="bowl"/>'
-            f'{_bowl_geoms("bowl", TOP_RGBA, 0.1, 2)}</body>'
+            f'{_bowl_geoms("bowl", self.bowl, 0.1, 2)}</body>'
         )
+
+    @property
+    def bowl(self) -> BowlObject:
+        """The top bowl this task instance holds (:data:`OBJECTS`; ``--object``)."""
+        return self.object
 
     def actuators_xml(self) -> str:
         return f'<adhesion name="cling" body="lower_floor" ctrlrange="0 1" gain="{CLING}"/>'
@@ -151,7 +189,7 @@ class BowlUnstacking(Task):
         p, pl = data.xpos[top], data.xpos[low]
         upright = data.xmat[top].reshape(3, 3)[2, 2] > 0.9
         on_table = abs(p[2]) < 0.005
-        apart = np.hypot(p[0] - pl[0], p[1] - pl[1]) > 2 * R_RIM
+        apart = np.hypot(p[0] - pl[0], p[1] - pl[1]) > R_RIM + self.bowl.r_rim
         return bool(upright and on_table and apart and not touches_hand(model, data, top))
 
     def expert(self, placement: Placement, physics: Physics | None = None) -> ExpertPlan:
@@ -165,17 +203,19 @@ class BowlUnstacking(Task):
 
     def _plan(self, placement: Placement, sq: float) -> ExpertPlan:
         closed = closed_pose(sq)
-        g = (placement.x, placement.y)
+        dx, dz = self.bowl.grasp_shift  # the original bowl's (0, 0): its demonstration is unchanged
+        g = (placement.x + dx, placement.y)
         t = (g[0] + PLACE_SHIFT[0], g[1] + PLACE_SHIFT[1])
-        place_z = GRASP_HEIGHT - STACK_OFFSET + 0.003
+        grasp_z = GRASP_HEIGHT + dz
+        place_z = grasp_z - STACK_OFFSET + 0.003
         home = np.asarray(self.config.home_arm)
         keys = [
             (0.0, OPEN, None),
-            (0.8, OPEN, (*g, GRASP_HEIGHT + 0.10)),
-            (2.0, OPEN, (*g, GRASP_HEIGHT)),
-            (2.6, BACKSTOP, (*g, GRASP_HEIGHT)),
-            (3.6, closed, (*g, GRASP_HEIGHT)),
-            (4.4, closed, (*g, GRASP_HEIGHT + TEST_LIFT)),
+            (0.8, OPEN, (*g, grasp_z + 0.10)),
+            (2.0, OPEN, (*g, grasp_z)),
+            (2.6, BACKSTOP, (*g, grasp_z)),
+            (3.6, closed, (*g, grasp_z)),
+            (4.4, closed, (*g, grasp_z + TEST_LIFT)),
             (5.2, closed, (*g, CARRY_HEIGHT)),
             (6.4, closed, (*t, CARRY_HEIGHT)),
             (7.2, closed, (*t, place_z)),
@@ -219,6 +259,21 @@ class ClingPhysicsRange(PhysicsRange):
         return Physics(mass, friction, grip, self.break_factor * grip)
 
 
+#: The top bowls bowl unstacking can be run with (``--object``), the original (blue) first. Each new one differs
+#: in shape, colour and inertia, stands on the same foot in the same lower bowl (so it clings the same) and clears
+#: its rim (docs/tasks.md, "New objects").
+OBJECTS: tuple[BowlObject, ...] = (
+    BowlObject(ORIGINAL_OBJECT, "the task's own top bowl: blue, rim radius 36 mm, 6.4 cm tall, 60-300 g"),
+    BowlObject("small", "a red bowl, rim radius 32 mm (4 mm less), wall from 22 mm: its near collar is 4 mm further in",
+               r_foot=0.022, r_rim=0.032, rgba="0.85 0.25 0.2 1", grasp_shift=(0.004, 0.0)),
+    BowlObject("deep", "a green bowl whose wall is 6 mm taller (rim 7 cm above its foot), same radii",
+               wall_height=0.030, rgba="0.25 0.7 0.35 1", grasp_shift=(0.0, 0.006)),
+    BowlObject("glazed", "a cream ceramic-like bowl of the original's shape, heavier (100-350 g) and more slippery "
+               "(friction 0.55-0.85)", rgba="0.93 0.87 0.7 1",
+               physics_range=ClingPhysicsRange(mass=(0.1, 0.35), friction=(0.55, 0.85), grip_base=0.0,
+                                               grip_slope=1.0, break_factor=1.9)),
+)
+
 NOMINAL = Placement(0.06, -0.03, 0.0)
 #: Hidden physics of the top bowl: 60-300 g (log-uniform), friction 0.6-1.0 (its geoms have the contact priority,
 #: so this is also the bowl-on-bowl friction); the pinch needs about (m g + cling) / μ of grip (calibration), and
@@ -247,6 +302,7 @@ CONFIG = TaskConfig(
     camera=CameraConfig(pos=(0.30, -0.22, 0.30), target=(0.05, 0.04, 0.02), fovy=40.0),
     home_joints=tuple(OPEN),
     home_arm=tuple(wrist_pose_for_grasp((NOMINAL.x, NOMINAL.y, GRASP_HEIGHT + 0.15), GRASP_POINT)),
+    objects=OBJECTS,
 )
 
 register_task(CONFIG)(BowlUnstacking)

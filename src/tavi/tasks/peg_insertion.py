@@ -2,10 +2,13 @@
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
 from .._mujoco import mujoco
-from .base import GRAVITY, ExpertPlan, Physics, PhysicsRange, Placement, PlacementRange, Task, TaskConfig
+from .base import (GRAVITY, ORIGINAL_OBJECT, ExpertPlan, Physics, PhysicsRange, Placement, PlacementRange, Task,
+                   TaskConfig, TaskObject)
 from .common import ring_offsets
 from .geometry import wrist_pose_for_grasp
 from .registry import register_task
@@ -79,10 +82,15 @@ class PegInsertion(Task):
             f'<body name="cup" pos="{CUP_POS[0]} {CUP_POS[1]} 0">'
             f'<geom type="cylinder" size="{CUP_INNER_RADIUS + CUP_WALL:.4f} 0.003" pos="0 0 0.003" rgba="0.2 0.35 0.8 1"/>'
             f'{"".join(walls)}</body>'
-            f'<body name="peg" pos="0 0 {PEG_HALF_HEIGHT}"><freejoint name="peg"/>'
-            f'<geom name="peg_geom" type="cylinder" size="{PEG_RADIUS} {PEG_HALF_HEIGHT}" mass="0.05" '
-            f'rgba="0.85 0.2 0.15 1" friction="1 0.01 0.001" condim="4" priority="1"/></body>'
+            f'<body name="peg" pos="0 0 {self.peg.half_height}"><freejoint name="peg"/>'
+            f'<geom name="peg_geom" {self.peg.geom_attributes()} mass="0.05" '
+            f'friction="1 0.01 0.001" condim="4" priority="1"/></body>'
         )
+
+    @property
+    def peg(self) -> "PegObject":
+        """The peg this task instance holds (:data:`OBJECTS`; ``--object``)."""
+        return self.object
 
     #: The squeeze calibration grid of ``python -m tavi.bench.touch_needed --calibrate``: masses, frictions, squeezes.
     calibration_grid = ((0.03, 0.06, 0.12, 0.25), (0.75, 0.875, 1.0), tuple(np.round(np.arange(-0.1, 0.31, 0.05), 3)))
@@ -102,7 +110,7 @@ class PegInsertion(Task):
         super().mark_broken(model)
         geoms = np.flatnonzero(model.geom_bodyid == self.object_body_id(model))
         model.geom_friction[geoms, 0] = BROKEN_FRICTION
-        model.geom_size[geoms, 0] = PEG_RADIUS * BROKEN_RADIUS_FRACTION
+        model.geom_size[geoms, : 2 if self.peg.shape == "box" else 1] = self.peg.radius * BROKEN_RADIUS_FRACTION
 
     def _peg_qpos_adr(self, model) -> int:
         jid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, "peg")
@@ -110,19 +118,19 @@ class PegInsertion(Task):
 
     def place_objects(self, model, data, placement: Placement) -> None:
         a = self._peg_qpos_adr(model)
-        data.qpos[a : a + 3] = (placement.x, placement.y, PEG_HALF_HEIGHT)
+        data.qpos[a : a + 3] = (placement.x, placement.y, self.peg.half_height)
         data.qpos[a + 3 : a + 7] = (np.cos(placement.yaw / 2), 0.0, 0.0, np.sin(placement.yaw / 2))
 
     def success(self, model, data) -> bool:
         a = self._peg_qpos_adr(model)
         p = data.qpos[a : a + 3]
         inside = np.hypot(p[0] - CUP_POS[0], p[1] - CUP_POS[1]) < CUP_INNER_RADIUS
-        return bool(inside and p[2] < CUP_HEIGHT + PEG_HALF_HEIGHT * 0.5)
+        return bool(inside and p[2] < CUP_HEIGHT + self.peg.half_height * 0.5)
 
     def progress(self, model, data):
         """1 − min(1, |p − g| / |p₀ − g|): p the peg centre, g its centre when standing in the cup, p₀ at reset."""
         bid = self.object_body_id(model)
-        goal = np.array([CUP_POS[0], CUP_POS[1], PEG_HALF_HEIGHT + 0.006])
+        goal = np.array([CUP_POS[0], CUP_POS[1], self.peg.half_height + 0.006])
         d0 = max(float(np.linalg.norm(data.xpos[bid] - goal)), 1e-3)
         return lambda: float(1.0 - min(1.0, np.linalg.norm(data.xpos[bid] - goal) / d0))
 
@@ -151,7 +159,11 @@ class PegInsertion(Task):
         return self._plan(placement, sq)
 
     def _plan(self, placement: Placement, sq: float) -> ExpertPlan:
-        pressed, closed = pressed_pose(CLOSE_SQUEEZE), closed_pose(sq)
+        shift = self.peg.squeeze_shift  # where this peg's surface is, from the original's, along the squeeze
+        pressed, closed = pressed_pose(CLOSE_SQUEEZE + shift), closed_pose(sq + shift)
+        pressed[1] += self.peg.index_shift
+        closed[1] += self.peg.index_shift
+        release = RELEASE_HEIGHT + self.peg.release_raise
         p = (placement.x, placement.y)
         cup = CUP_POS
         home = np.asarray(self.config.home_arm)
@@ -165,9 +177,9 @@ class PegInsertion(Task):
             (4.8, closed, (*p, GRASP_HEIGHT + TEST_LIFT)),
             (5.6, closed, (*p, CARRY_HEIGHT)),
             (6.8, closed, (*cup, CARRY_HEIGHT)),
-            (7.6, closed, (*cup, RELEASE_HEIGHT)),
-            (8.1, OPEN, (*cup, RELEASE_HEIGHT)),
-            (8.6, OPEN, (*cup, RELEASE_HEIGHT + 0.05)),
+            (7.6, closed, (*cup, release)),
+            (8.1, OPEN, (*cup, release)),
+            (8.6, OPEN, (*cup, release + 0.05)),
             (9.2, OPEN, (*cup, RETRACT_HEIGHT)),  # hand out of the camera's view: the last frames show the result
         ]
         times = np.array([k[0] for k in keys])
@@ -197,6 +209,62 @@ def squeeze_for(physics: Physics, margin: float = SQUEEZE_MARGIN) -> float:
 #: 8 N + 3.84 m g / μ (the largest sustained grip at the privileged expert's squeeze, from the calibration grid),
 #: and the peg breaks above 1.2 × that: a squeeze firm enough for a heavy, slippery peg crushes a light, grippy one.
 PHYSICS = PhysicsRange(mass=(0.04, 0.25), friction=(0.75, 1.0), grip_base=8.0, grip_slope=3.84, break_factor=1.2)
+
+
+@dataclass(frozen=True)
+class PegObject(TaskObject):
+    """A peg (paper §IV-F's new objects): its shape, size and colour; the hidden physics of :class:`TaskObject`.
+
+    Attributes:
+        shape: ``cylinder`` (``radius`` its radius) or ``box`` (a square prism, ``radius`` its half side).
+        radius: m. The cup's inner radius is :data:`CUP_INNER_RADIUS` (32 mm): every peg fits it, corners included.
+        half_height: m.
+        rgba: colour.
+        squeeze_shift: rad along :data:`SQUEEZE_DIRECTION`: how much further (+) or less far the pinch's joints
+            turn to touch this peg than the original. The scripted expert's poses add it, so that its squeeze means
+            the same past-the-touch on every peg; the original demonstration has 0 and knows nothing of it.
+        index_shift: rad added to the index finger's MCP (dim 1) in the expert's press and pinch: the index pushes
+            the peg onto the thumb, and a thicker peg meets it earlier.
+        release_raise: m; the expert lets go of this peg this much higher above the cup (a peg held further from
+            the palm would be pushed up into the pinch by the cup's floor).
+    """
+
+    shape: str = "cylinder"
+    radius: float = PEG_RADIUS
+    half_height: float = PEG_HALF_HEIGHT
+    rgba: str = "0.85 0.2 0.15 1"
+    squeeze_shift: float = 0.0
+    index_shift: float = 0.0
+    release_raise: float = 0.0
+
+    def __post_init__(self):
+        if self.shape not in ("cylinder", "box"):
+            raise ValueError(f"peg object {self.name}: shape must be cylinder or box, got {self.shape!r}")
+        corner = self.radius * (np.sqrt(2) if self.shape == "box" else 1.0)
+        if not 0 < corner < CUP_INNER_RADIUS:
+            raise ValueError(f"peg object {self.name}: does not fit the cup ({corner} m >= {CUP_INNER_RADIUS} m)")
+
+    def geom_attributes(self) -> str:
+        size = (f"{self.radius} {self.radius} {self.half_height}" if self.shape == "box"
+                else f"{self.radius} {self.half_height}")
+        return f'type="{self.shape}" size="{size}" rgba="{self.rgba}"'
+
+
+#: The pegs peg insertion can be run with (``--object``), the original (a red cylinder, 15 mm radius) first. The
+#: cup stays the same; each new peg differs in shape, colour and inertia and still fits it (docs/tasks.md, "New
+#: objects"): the pinch closes on each, so the original demonstration's motion has a chance on it.
+OBJECTS: tuple[PegObject, ...] = (
+    PegObject(ORIGINAL_OBJECT, "the task's own peg: a red cylinder, 15 mm radius, 9 cm tall, 40-250 g"),
+    PegObject("square", "a green square prism, 26 mm across the flats (37 mm across the corners), 9 cm tall",
+              shape="box", radius=0.013, rgba="0.2 0.65 0.3 1", release_raise=0.01),
+    PegObject("thick", "a yellow cylinder of 17.5 mm radius (35 mm across), 9 cm tall: 36 % more inertia about its "
+              "axis at equal mass", radius=0.0175, rgba="0.95 0.8 0.2 1", squeeze_shift=-0.03, release_raise=0.02),
+    PegObject("heavy", "a grey steel-like cylinder of the original's size, 80-300 g and grippier (friction 0.85-1)",
+              rgba="0.55 0.57 0.6 1",
+              physics_range=PhysicsRange(mass=(0.08, 0.3), friction=(0.85, 1.0), grip_base=8.0, grip_slope=3.84,
+                                         break_factor=1.2)),
+)
+
 NOMINAL = Placement(0.06, -0.08)
 CONFIG = TaskConfig(
     name="peg_insertion",
@@ -221,6 +289,7 @@ CONFIG = TaskConfig(
     ),
     home_joints=tuple(OPEN),
     home_arm=tuple(wrist_pose_for_grasp((NOMINAL.x, NOMINAL.y, GRASP_HEIGHT + 0.15), GRASP_POINT)),
+    objects=OBJECTS,
 )
 
 register_task(CONFIG)(PegInsertion)

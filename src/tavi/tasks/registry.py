@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from typing import NamedTuple
 
-from .base import VARIATIONS, Task, TaskConfig
+from .base import ORIGINAL_OBJECT, VARIATIONS, Task, TaskConfig
 
 
 class TaskEntry(NamedTuple):
@@ -46,16 +46,33 @@ def env_id(name: str) -> str:
     return "tavi/" + "".join(w.capitalize() for w in name.split("_")) + "-v0"
 
 
-def make_task(name: str, config: TaskConfig | None = None, variation: str = "full") -> Task:
+def make_task(name: str, config: TaskConfig | None = None, variation: str = "full",
+              object: str = ORIGINAL_OBJECT) -> Task:
     """Build a registered task by name, optionally with a modified configuration.
 
     Args:
         variation: ``"physics"`` — hidden per-episode physics and small placement jitter (the paper-like regime);
             ``"full"`` — hidden physics and the task's full placement ranges (default).
+        object: one of the task's objects (:func:`object_names`; default the original). An unknown name, or any
+            other than the original for a task without variants, is a ValueError listing the task's objects.
     """
     if name not in _REGISTRY:
         raise ValueError(f"unknown task {name!r}; known tasks: {', '.join(_REGISTRY)}")
     if variation not in VARIATIONS:
         raise ValueError(f"variation must be one of {', '.join(VARIATIONS)}, got {variation!r}")
     cls, default = _REGISTRY[name]
-    return cls(config or default, variation=variation)
+    return cls(config or default, variation=variation, object=object)
+
+
+def object_names(name: str) -> tuple[str, ...]:
+    """The objects task ``name`` can be run with (``--object``), the original first."""
+    if name not in _REGISTRY:
+        raise ValueError(f"unknown task {name!r}; known tasks: {', '.join(_REGISTRY)}")
+    return _REGISTRY[name].config.object_names
+
+
+def check_object(task: str, obj: str) -> str:
+    """``obj`` if task ``task`` has that object, else a one-line ValueError listing the task's objects."""
+    if task not in _REGISTRY:
+        raise ValueError(f"unknown task {task!r}; known tasks: {', '.join(_REGISTRY)}")
+    return _REGISTRY[task].config.check_object(obj)
