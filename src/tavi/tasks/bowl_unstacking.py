@@ -64,6 +64,8 @@ class BowlObject(TaskObject):
         rgba: colour.
         grasp_shift: (x, z) m: where this bowl's near collar is, from the original's (x, world frame; z its
             height). The scripted expert's pinch follows it; the original demonstration knows nothing of it.
+        squeeze_shift: rad along :data:`SQUEEZE_DIRECTION` (the middle MCP): how much further (+) or less far the
+            middle finger turns to touch this bowl's collar than the original's; the expert's pinch adds it.
     """
 
     r_foot: float = R_FOOT
@@ -71,6 +73,7 @@ class BowlObject(TaskObject):
     wall_height: float = WALL_HEIGHT
     rgba: str = TOP_RGBA
     grasp_shift: tuple[float, float] = (0.0, 0.0)
+    squeeze_shift: float = 0.0
 
     @property
     def rim_height(self) -> float:
@@ -202,7 +205,7 @@ class BowlUnstacking(Task):
         return self._plan(placement, sq)
 
     def _plan(self, placement: Placement, sq: float) -> ExpertPlan:
-        closed = closed_pose(sq)
+        closed = closed_pose(sq + self.bowl.squeeze_shift)
         dx, dz = self.bowl.grasp_shift  # the original bowl's (0, 0): its demonstration is unchanged
         g = (placement.x + dx, placement.y)
         t = (g[0] + PLACE_SHIFT[0], g[1] + PLACE_SHIFT[1])
@@ -264,8 +267,9 @@ class ClingPhysicsRange(PhysicsRange):
 #: its rim (docs/tasks.md, "New objects").
 OBJECTS: tuple[BowlObject, ...] = (
     BowlObject(ORIGINAL_OBJECT, "the task's own top bowl: blue, rim radius 36 mm, 6.4 cm tall, 60-300 g"),
-    BowlObject("small", "a red bowl, rim radius 32 mm (4 mm less), wall from 22 mm: its near collar is 4 mm further in",
-               r_foot=0.022, r_rim=0.032, rgba="0.85 0.25 0.2 1", grasp_shift=(0.004, 0.0)),
+    BowlObject("wide", "a red bowl whose wall flares to a rim radius of 39 mm (3 mm more; still clear of the lower "
+               "bowl's collar): the middle finger meets its collar earlier", r_rim=0.039, rgba="0.85 0.25 0.2 1",
+               squeeze_shift=-0.05),
     BowlObject("deep", "a green bowl whose wall is 6 mm taller (rim 7 cm above its foot), same radii",
                wall_height=0.030, rgba="0.25 0.7 0.35 1", grasp_shift=(0.0, 0.006)),
     BowlObject("glazed", "a cream ceramic-like bowl of the original's shape, heavier (100-350 g) and more slippery "
