@@ -10,18 +10,33 @@ from pathlib import Path
 
 import numpy as np
 
-from .tasks import DEFAULT_TASK, TASK_NAMES
+from .tasks import DEFAULT_TASK, ORIGINAL_OBJECT, TASK_NAMES
 
 
 def _add_task(p: argparse.ArgumentParser) -> None:
     p.add_argument("--task", default=DEFAULT_TASK, choices=TASK_NAMES, help="task name (default: %(default)s)")
 
 
+def _add_object(p: argparse.ArgumentParser, text: str) -> None:
+    p.add_argument("--object", default=None,
+                   help=f"one of the task's objects (paper §IV-F; peg insertion: square, thick, heavy; bowl "
+                        f"unstacking: wide, deep, glazed); {text}")
+
+
+def _task_object(args, default: str = ORIGINAL_OBJECT) -> str:
+    """``--object`` (``default`` when not given), checked against ``--task``: an unknown one is refused in one line
+    listing the task's objects."""
+    from .tasks import check_object
+
+    return check_object(args.task, args.object or default)
+
+
 def cmd_demo(args) -> int:
     from .data.record import record_task_demos
 
     summary = record_task_demos(args.task, args.out, extra=args.extra, seed=args.seed, image_size=args.image_size,
-                                video=args.video, overwrite=args.overwrite, progress=not args.no_progress)
+                                video=args.video, overwrite=args.overwrite, progress=not args.no_progress,
+                                object=_task_object(args))
     if not args.extra:
         summary.pop("demos")
     print(json.dumps(summary, indent=None if args.json else 2))
@@ -33,8 +48,19 @@ def cmd_eval(args) -> int:
     from .evaluation import OpenLoopPolicy, evaluate
     from .io import InputError, check_output_dir, check_output_file
     from .pipeline import demo_actions, write_json
+    from .tasks import make_task
 
-    # every output is checked before the evaluation runs
+    # every input and output is checked before the evaluation runs
+    policy_dir = None
+    if args.policy not in ("expert", "openloop"):
+        from .learner.policy import load_policy
+
+        if not Path(args.policy).is_dir():
+            raise InputError(f"--policy {args.policy}: not 'expert', 'openloop' or a training run directory")
+        policy_dir = load_policy(args.policy)
+        if policy_dir.task != args.task:
+            raise InputError(f"{args.policy}: trained on {policy_dir.task!r}, not on --task {args.task!r}")
+    obj = _task_object(args, policy_dir.object if policy_dir is not None else ORIGINAL_OBJECT)
     if args.out:
         check_output_file(args.out, overwrite=args.overwrite)
     n_video = args.videos if args.video_dir else 0
@@ -49,32 +75,25 @@ def cmd_eval(args) -> int:
     if args.policy == "expert":  # the scripted expert, told each episode's hidden physics (an upper bound)
         from .tasks.touch import PrivilegedExpertPolicy
 
-        env = make_env(args.task, variation=variation, render_image=False, **robot)
+        env = make_env(make_task(args.task, variation=variation, object=obj), render_image=False, **robot)
         policy = PrivilegedExpertPolicy(env)
     elif args.policy == "openloop":
         if args.demo:  # any demonstration source; its first demonstration's 10 Hz commands
             from .data.training import DemoRequirements, base_actions, load_training_demos
-            from .tasks import make_task
 
             req = DemoRequirements.of_task(make_task(args.task), image_size=None)  # the replay sees no image
             actions = base_actions(load_training_demos(args.demo, req)[0])
-        else:
+        else:  # the nominal demonstration, recorded on the ORIGINAL object whatever --object is
             actions = demo_actions(args.task, seed=args.seed)
-        env = make_env(args.task, variation=variation, render_image=False, **robot)
+        env = make_env(make_task(args.task, variation=variation, object=obj), render_image=False, **robot)
         policy = OpenLoopPolicy(actions)
     else:
-        from .learner.policy import load_policy
-
-        if not Path(args.policy).is_dir():
-            raise InputError(f"--policy {args.policy}: not 'expert', 'openloop' or a training run directory")
-        policy = load_policy(args.policy)
-        if policy.task != args.task:
-            raise InputError(f"{args.policy}: trained on {policy.task!r}, not on --task {args.task!r}")
-        env = make_env(args.task, image_size=policy.image_size, variation=args.variation or policy.variation,
-                       **robot)
+        policy = policy_dir
+        env = make_env(make_task(args.task, variation=args.variation or policy.variation, object=obj),
+                       image_size=policy.image_size, **robot)
     res, episodes = evaluate(env, policy, placements=args.placements, seed=args.seed, episodes=args.episodes,
                              video_episodes=n_video, progress=not args.no_progress)
-    out = res.to_dict()
+    out = {**res.to_dict(), "object": obj}
     if args.video_dir:
         from .data import write_video
 
@@ -86,7 +105,8 @@ def cmd_eval(args) -> int:
     if args.json:
         print(json.dumps(out))
     else:
-        print(f"{res.task} {res.policy} on {res.placements} placements: {res.successes}/{res.episodes} successes")
+        print(f"{res.task} ({obj}) {res.policy} on {res.placements} placements: {res.successes}/{res.episodes} "
+              f"successes")
     return 0
 
 
@@ -171,7 +191,7 @@ def cmd_bench(args) -> int:
     if args.what == "sim":
         from .bench.sim import bench_sim
 
-        res = bench_sim(task=args.task, episodes=args.episodes, image_size=args.image_size)
+        res = bench_sim(task=args.task, episodes=args.episodes, image_size=args.image_size, object=_task_object(args))
     elif args.what == "preprocess":
         from .bench.preprocess import bench_preprocess
 
@@ -228,6 +248,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     d = sub.add_parser("demo", help="record the expert demonstration of a task in simulation")
     _add_task(d)
+    _add_object(d, "the expert adapted to it records the demo (default: the original; tavi run always records on "
+                   "the original)")
     d.add_argument("--out", required=True, help="output directory (writes demo.h5 and demo.mp4 into it)")
     d.add_argument("--overwrite", action="store_true", help="replace demo.h5/demo.mp4 in a non-empty --out")
     d.add_argument("--seed", type=at.seed, default=0, help="episode seed (default: %(default)s)")
@@ -244,6 +266,8 @@ def build_parser() -> argparse.ArgumentParser:
     e = sub.add_parser("eval", help="evaluate a policy at the evaluation or random placements")
     _add_task(e)
     e.add_argument("--policy", required=True, help="openloop | expert | a training run directory")
+    _add_object(e, "the object evaluated on (default: a trained run's own, else the original; openloop replays the "
+                   "original object's demo)")
     e.add_argument("--demo", help="openloop: the demonstration to replay (a tavi-demo file or directory, a "
                                   "tavi-aligned file, a LeRobot export: its first; default: record the nominal "
                                   "expert demo)")
@@ -275,6 +299,7 @@ def build_parser() -> argparse.ArgumentParser:
     b = sub.add_parser("bench", help="benchmarks (no progress bars: they would perturb the timings)")
     b.add_argument("what", choices=("sim", "preprocess", "learner"))
     _add_task(b)
+    _add_object(b, "sim: the object in the scene (default: the original)")
     b.add_argument("--episodes", type=at.count, default=3, help="sim: expert episodes (default: %(default)s)")
     b.add_argument("--image-size", type=at.camera_pixels, default=84,
                    help="camera image side, px (default: %(default)s)")

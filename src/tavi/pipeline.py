@@ -75,7 +75,9 @@ def run_main(config: RunConfig) -> dict:
     """The whole method on one task: demonstration -> image encoder -> online training -> evaluation -> report.
 
     Every stage reads the demonstrations from files: ``config.train.demo``, or, without it, the scripted expert's
-    recorded into ``out/demos/`` first (``demo.h5``, ``demo.mp4``, ``extra_NN.h5``). Writes into ``config.out``:
+    recorded into ``out/demos/`` first (``demo.h5``, ``demo.mp4``, ``extra_NN.h5``), always on the task's ORIGINAL
+    object: with ``config.train.object`` a new object (paper §IV-F), the encoder and the reward still come from the
+    original object's demonstrations, and training and evaluation run on the new one. Writes into ``config.out``:
     ``encoders/``, ``train/`` (the training run), ``eval/`` videos, ``results.json`` and ``report.html``. Every
     setting, and every given demonstration (:func:`tavi.data.training.check_demo_fits`), is checked before
     anything is written.
@@ -124,8 +126,8 @@ def run_main(config: RunConfig) -> dict:
     demo_path = Path(cfg.demo) if cfg.demo else out / DEMO_DIR
     if demos is None:
         rec = record_task_demos(task, demo_path, extra=extra, seed=seed, image_size=cfg.image_size, video=True)
-        log.info("recorded %s demonstrations into %s: expert %d steps, success=%s", task, demo_path, rec["steps"],
-                 rec["success"])
+        log.info("recorded %s demonstrations (original object) into %s: expert %d steps, success=%s", task,
+                 demo_path, rec["steps"], rec["success"])
         demos = load_training_demos(demo_path, req)
 
     # 2. the image encoder (TAVI loss) on the demonstrations' frames
@@ -154,7 +156,7 @@ def run_main(config: RunConfig) -> dict:
 
     wall = time.perf_counter() - t0
     results = {
-        "task": task, "method": cfg.method, "learner": cfg.learner, "variation": cfg.variation,
+        "task": task, "object": cfg.object, "method": cfg.method, "learner": cfg.learner, "variation": cfg.variation,
         "policy_inputs": list(cfg.inputs), "reward_features": cfg.reward, "seed": seed, "quick": config.quick,
         "success_rate": tavi_res.success_rate, "base_success_rate": base_res.success_rate,
         "successes": tavi_res.successes, "base_successes": base_res.successes, "episodes": tavi_res.episodes,
@@ -184,9 +186,14 @@ def _run_offline(config: RunConfig) -> dict:
     (:func:`tavi.baselines.run.run_baseline`), evaluated at the same conditions."""
     from .baselines.run import run_baseline
 
+    from .tasks import ORIGINAL_OBJECT
+
     cfg = config.train
     if config.image_loss != "tavi":
         raise InputError(f"method {cfg.method} uses the TAVI image encoder (as in the paper); give no image_loss")
+    if cfg.object != ORIGINAL_OBJECT:
+        raise InputError(f"--object {cfg.object}: the offline baseline {cfg.method} is evaluated on the original object "
+                         f"only; run a new object with an online method")
     demos = None
     if cfg.demo:  # the baseline is fitted on the given demonstrations (all of them)
         from .data.training import DemoRequirements, load_training_demos

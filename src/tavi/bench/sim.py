@@ -11,6 +11,7 @@ import numpy as np
 from .._mujoco import mujoco
 from ..envs import TaviEnv
 from ..evaluation.policies import ExpertPolicy
+from ..tasks import ORIGINAL_OBJECT, make_task
 
 
 def _time_episodes(env: TaviEnv, episodes: int) -> tuple[int, float]:
@@ -28,13 +29,15 @@ def _time_episodes(env: TaviEnv, episodes: int) -> tuple[int, float]:
     return n_steps, elapsed
 
 
-def bench_sim(task: str = "sponge_flipping", episodes: int = 3, image_size: int = 84) -> dict:
+def bench_sim(task: str = "sponge_flipping", episodes: int = 3, image_size: int = 84,
+              object: str = ORIGINAL_OBJECT) -> dict:
     """Time the expert's episodes in the full env (image + tactile), the env without rendering, and the same
-    model's bare ``mj_step``. MuJoCo runs single-threaded, so all figures are for one core."""
-    blind = TaviEnv(task, render_image=False)
+    model's bare ``mj_step``, with ``object`` (one of the task's objects) in the scene. MuJoCo runs
+    single-threaded, so all figures are for one core."""
+    blind = TaviEnv(make_task(task, object=object), render_image=False)
     n_blind, t_blind = _time_episodes(blind, episodes)
     blind.close()
-    env = TaviEnv(task, image_size=image_size)
+    env = TaviEnv(make_task(task, object=object), image_size=image_size)
     n_steps, elapsed = _time_episodes(env, episodes)
     env_sps = n_steps / elapsed
 
@@ -47,6 +50,7 @@ def bench_sim(task: str = "sponge_flipping", episodes: int = 3, image_size: int 
     env.close()
     return {
         "task": task,
+        "object": object,
         "image_size": image_size,
         "env_steps": n_steps,
         "env_steps_per_s": round(env_sps, 1),

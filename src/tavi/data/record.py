@@ -37,7 +37,7 @@ from ..envs import TaviEnv
 from ..envs.scene import CONTROL_HZ, TIMESTEP, CameraConfig
 from ..evaluation.evaluate import run_episode
 from ..evaluation.policies import ExpertPolicy, Policy
-from ..tasks import Placement
+from ..tasks import ORIGINAL_OBJECT, Placement
 from .demo import Demo, Stream
 
 log = logging.getLogger(__name__)
@@ -186,6 +186,7 @@ def record_demo(
             "seed": seed,
             "success": ep.success,
             "policy": "expert" if policy is None else type(policy).__name__,
+            "object": env.task.object_name,
             "image_size": env.image_size,
             "rates_hz": asdict(rates),
             "physics_timestep": timestep,
@@ -211,21 +212,24 @@ def task_demo_placements(config, extra: int, seed: int) -> list[Placement]:
 
 
 def record_task_demos(task: str, out, extra: int = 0, seed: int = 0, image_size: int = 84, video: bool = True,
-                      overwrite: bool = False, progress: bool = False) -> dict:
+                      overwrite: bool = False, progress: bool = False, object: str = ORIGINAL_OBJECT) -> dict:
     """``tavi demo``: the scripted expert's demonstration at the task's nominal placement (``out/demo.h5``, and
     ``out/demo.mp4`` with ``video``), plus ``extra`` demonstrations at placements of the training distribution
     (``out/extra_01.h5`` ...; the image encoder trains on all of them). Episode ``i`` uses seed ``seed + i``; all
     at the task's nominal physics. A non-empty ``out`` needs ``overwrite`` (which replaces these files, not the
-    directory). Returns a summary (paths, steps, success, placement)."""
+    directory). ``object``: which of the task's objects the scene holds (the expert adapted to it; ``tavi run``
+    always records on the original). Returns a summary (paths, steps, success, placement, object)."""
     from ..io import check_output_dir, check_output_file
     from .demo import save_demo
     from .video import write_video
+    from ..tasks import make_task
 
+    task_obj = make_task(task, object=object)  # an unknown object is refused before anything is checked or written
     out = check_output_dir(out, existing_ok=overwrite)
     names = [EXPERT_FILE] + [EXTRA_FILE.format(i) for i in range(1, extra + 1)]
     for name in names + (["demo.mp4"] if video else []):
         check_output_file(out / name, overwrite=overwrite)
-    env = TaviEnv(task, image_size=image_size, render_mode="rgb_array" if video else None)
+    env = TaviEnv(task_obj, image_size=image_size, render_mode="rgb_array" if video else None)
     rows = []
     try:
         for i, (name, placement) in enumerate(zip(names, task_demo_placements(env.config, extra, seed))):
@@ -237,4 +241,4 @@ def record_task_demos(task: str, out, extra: int = 0, seed: int = 0, image_size:
                 rows[0]["video"] = str(write_video(frames, out / "demo.mp4"))
     finally:
         env.close()
-    return {"task": task, **rows[0], "demos": rows}
+    return {"task": task, "object": object, **rows[0], "demos": rows}

@@ -43,7 +43,7 @@ def run_spec(spec: RunSpec, run_dir: Path, quick: bool) -> dict:
     opts = dict(spec.options)
     train = replace(quick_train_config() if quick else TrainConfig(), task=spec.task, seed=spec.seed,
                     method=spec.method,
-                    **{k: opts[k] for k in ("episode_frames", "expert_frames", "learner") if k in opts})
+                    **{k: opts[k] for k in ("episode_frames", "expert_frames", "learner", "object") if k in opts})
     return run_main(RunConfig(train=train, out=str(run_dir), quick=quick, progress=False,
                               image_loss=opts.get("image_loss", "tavi"),
                               pretrained_weights=opts.get("pretrained_weights")))

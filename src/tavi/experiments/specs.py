@@ -44,6 +44,13 @@ PAPER: dict[str, dict[str, dict[str, float]]] = {
         "last10_vs_last1": {"bowl_unstacking": 9, "peg_insertion": 8, "sponge_flipping": 8, "mint_opening": 7,
                             "plier_picking": 7, "eraser_turning": 5},
     },
+    # §IV-F gives one number per task, the success over its 3 new objects (peg 57 %, bowl 50 %): every new
+    # object's cell shows it; the original object's is Table I's TAVI.
+    "objects": {
+        "original": {"peg_insertion": 8, "bowl_unstacking": 9},
+        **{o: {"peg_insertion": 5.7} for o in ("square", "thick", "heavy")},
+        **{o: {"bowl_unstacking": 5.0} for o in ("wide", "deep", "glazed")},
+    },
     "camera": {
         "none": {"bowl_unstacking": 9}, "2cm": {"bowl_unstacking": 6}, "2-10cm": {"bowl_unstacking": 2},
         "12cm+rotation": {"bowl_unstacking": 1},
@@ -62,7 +69,8 @@ class RunSpec:
         variant: the row of the experiment's table this run belongs to (for Table I the method itself).
         seed: the run's seed.
         options: settings that differ from the method's defaults, as ``(name, value)`` pairs:
-            ``image_loss`` (an image-encoder objective), ``episode_frames`` / ``expert_frames`` (``None``: all).
+            ``image_loss`` (an image-encoder objective), ``episode_frames`` / ``expert_frames`` (``None``: all),
+            ``object`` (one of the task's objects, trained on with the original object's demonstration).
     """
 
     experiment: str
@@ -109,6 +117,16 @@ def _frames(tasks, seeds, **_) -> list[RunSpec]:
                             ("all_frames", (("episode_frames", None), ("expert_frames", None))))]
 
 
+def _objects(tasks, seeds, **_) -> list[RunSpec]:
+    """Every object of each task (the original first, then its new ones), TAVI with ``tavi run``'s default
+    learner; each run trains and is evaluated on its object with the ORIGINAL object's expert demonstration (paper
+    §IV-F). A task without object variants contributes its original object only."""
+    from ..tasks import object_names
+
+    return [RunSpec("objects", t, "tavi", o, s, (("object", o),)) for t in tasks for o in object_names(t)
+            for s in seeds]
+
+
 def _needs(task: str):
     def make(tasks, seeds, **_):
         raise LookupError(f"needs the {task} task, which this simulation does not have yet")
@@ -135,7 +153,7 @@ EXPERIMENTS: dict[str, Experiment] = {e.name: e for e in (
     Experiment("camera", "Table IV: camera views (bowl unstacking)", ("bowl_unstacking",),
                _needs("bowl_unstacking")),
     Experiment("objects", "§IV-F: new objects (peg insertion, bowl unstacking)", ("peg_insertion", "bowl_unstacking"),
-               _needs("object variants (--object)")),
+               _objects),
 )}
 
 

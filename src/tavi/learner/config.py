@@ -11,7 +11,7 @@ from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 from typing import Literal
 
-from ..tasks import DEFAULT_TASK, TASK_NAMES
+from ..tasks import DEFAULT_TASK, ORIGINAL_OBJECT, TASK_NAMES, check_object
 from .drqv2.config import DrQv2Config
 from .features import OPTIONAL_INPUTS, POLICY_INPUTS
 from .held_offset.config import HeldOffsetConfig
@@ -57,6 +57,10 @@ class TrainConfig:
             finger offset per episode from the pads) or ``held_touch`` (held offset on the arm, touch offset on the
             fingers).
         variation: the task's variation regime, ``full`` or ``physics`` (hidden physics only).
+        object: the task's object the policy is trained (and evaluated) on (``original``, or one of the task's new
+            objects, paper §IV-F: ``tavi.tasks.object_names``). Without ``demo``, the expert demonstration is
+            still recorded on the ORIGINAL object, as the paper trains TAVI on a new object with the original
+            demonstration.
         image_encoder, tactile_encoder: encoder files (relative paths: to the run directory once saved).
         policy_inputs: blocks of the policy input (None: the method's), a subset of image, tactile, proprio, base,
             start.
@@ -89,6 +93,7 @@ class TrainConfig:
     method: Literal["tavi", "avi", "tactile_only", "image_tactile_reward", "tdex", "bet"] = "tavi"
     learner: Literal["drqv2", "held_offset", "two_level", "touch_offset", "held_touch"] = "held_offset"
     variation: Literal["full", "physics"] = "full"
+    object: str = ORIGINAL_OBJECT
     image_encoder: str | None = None
     tactile_encoder: str | None = None
     policy_inputs: tuple[str, ...] | None = None
@@ -121,6 +126,7 @@ class TrainConfig:
             raise ValueError(f"learner must be one of {LEARNER_NAMES}, got {self.learner!r}")
         if self.variation not in VARIATIONS:
             raise ValueError(f"variation must be one of {VARIATIONS}, got {self.variation!r}")
+        check_object(self.task, self.object)
         if self.policy_inputs is not None:
             self.policy_inputs = tuple(self.policy_inputs)
         inputs, allowed = self.inputs, POLICY_INPUTS + OPTIONAL_INPUTS

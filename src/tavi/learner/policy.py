@@ -11,7 +11,7 @@ import numpy as np
 import torch
 
 from ..io import InputError
-from ..tasks import Placement
+from ..tasks import ORIGINAL_OBJECT, Placement
 from .agent import EpisodeStart
 from .config import resolve
 from .features import FeatureExtractor
@@ -36,6 +36,7 @@ class TrainedPolicy:
         self.name = f"tavi:{run_dir.name}"
         self.task, self.image_size = state["task"], int(state["image_size"])
         self.method, self.learner, self.variation = state["method"], state["learner"], state["variation"]
+        self.object = state.get("object", ORIGINAL_OBJECT)  # policies saved before objects existed: the original
         encs = []
         for key in ("image_encoder", "tactile_encoder"):
             p = state[key]

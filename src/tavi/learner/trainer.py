@@ -104,8 +104,8 @@ def action_scale_of(arm_weight: np.ndarray, t: int) -> np.ndarray:
 
 
 def _make_task(config: TrainConfig):
-    """The task in the config's variation regime."""
-    return make_task(config.task, variation=config.variation)
+    """The task in the config's variation regime, with the config's object."""
+    return make_task(config.task, variation=config.variation, object=config.object)
 
 
 def check_settings(config: TrainConfig):
@@ -203,7 +203,8 @@ class TaviTrainer:
         from ..data.record import record_demo
         from ..envs import TaviEnv
 
-        env = TaviEnv(self.task, image_size=c.image_size)
+        # on the task's original object, whatever object the run trains on (paper §IV-F)
+        env = TaviEnv(make_task(c.task, variation=c.variation), image_size=c.image_size)
         try:
             self.recorded_demo, _ = record_demo(env, seed=c.seed)
         finally:
@@ -334,7 +335,7 @@ class TaviTrainer:
         """What :func:`tavi.learner.policy.load_policy` needs to act: no env, no buffer, no optimiser."""
         c = self.config
         return {"format": POLICY_FORMAT, "version": POLICY_VERSION, "task": c.task, "image_size": c.image_size,
-                "variation": c.variation, "method": c.method, "learner": c.learner,
+                "variation": c.variation, "object": c.object, "method": c.method, "learner": c.learner,
                 "policy_inputs": list(c.inputs), "image_encoder": c.image_encoder,
                 "tactile_encoder": c.tactile_encoder, "features": self.features.state_dict(),
                 "demo_actions": torch.as_tensor(self.demo_actions), "arm_weight": torch.as_tensor(self.arm_weight),
