@@ -36,8 +36,8 @@ def test_each_task_lists_its_objects_original_first():
 
 @pytest.mark.parametrize("task, obj", NEW)
 def test_a_new_object_differs_in_shape_colour_and_inertia(task, obj):
-    """Its model differs from the original's in geometry or hidden-physics range, colour, and inertia (at the
-    nominal mass or over the mass range)."""
+    """Its model differs from the original's in geometry or hidden-physics range, colour, and inertia (per kg by
+    more than 5 %, or through its mass range)."""
     a, b = make_task(task), make_task(task, object=obj)
     ea, eb = TaviEnv(a, render_image=False), TaviEnv(b, render_image=False)
     try:
@@ -48,8 +48,8 @@ def test_a_new_object_differs_in_shape_colour_and_inertia(task, obj):
             or not np.array_equal(ea.model.geom_type[ga], eb.model.geom_type[gb])
         heavier = b.config.physics_range.mass != a.config.physics_range.mass
         assert shape or heavier
-        inertia = not np.allclose(ea.model.body_inertia[ia] / ea.model.body_mass[ia],
-                                  eb.model.body_inertia[ib] / eb.model.body_mass[ib])
+        inertia = not np.allclose(ea.model.body_inertia[ia] / ea.model.body_mass[ia],  # per kg, by > 5 %
+                                  eb.model.body_inertia[ib] / eb.model.body_mass[ib], rtol=0.05)
         assert inertia or heavier
     finally:
         ea.close()

@@ -255,8 +255,9 @@ class PegObject(TaskObject):
 #: objects"): the pinch closes on each, so the original demonstration's motion has a chance on it.
 OBJECTS: tuple[PegObject, ...] = (
     PegObject(ORIGINAL_OBJECT, "the task's own peg: a red cylinder, 15 mm radius, 9 cm tall, 40-250 g"),
-    PegObject("square", "a green square prism, 26 mm across the flats (37 mm across the corners), 9 cm tall",
-              shape="box", radius=0.013, rgba="0.2 0.65 0.3 1", release_raise=0.01),
+    PegObject("square", "a green square prism, 24 mm across the flats (34 mm across the corners), 9 cm tall: 15 % "
+              "less inertia about its axis at equal mass", shape="box", radius=0.012, rgba="0.2 0.65 0.3 1",
+              release_raise=0.01),
     PegObject("thick", "a yellow cylinder of 17.5 mm radius (35 mm across), 9 cm tall: 36 % more inertia about its "
               "axis at equal mass", radius=0.0175, rgba="0.95 0.8 0.2 1", squeeze_shift=-0.03, release_raise=0.02),
     PegObject("heavy", "a grey steel-like cylinder of the original's size, 80-300 g and grippier (friction 0.85-1)",
