@@ -170,7 +170,7 @@ class BowlUnstacking(Task):
     @property
     def bowl(self) -> BowlObject:
         """The top bowl this task instance holds (:data:`OBJECTS`; ``--object``)."""
-        return self.object
+        return self.object or OBJECTS[0]  # a config built without objects: the original
 
     def actuators_xml(self) -> str:
         return f'<adhesion name="cling" body="lower_floor" ctrlrange="0 1" gain="{CLING}"/>'

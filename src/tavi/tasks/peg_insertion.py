@@ -90,7 +90,7 @@ class PegInsertion(Task):
     @property
     def peg(self) -> "PegObject":
         """The peg this task instance holds (:data:`OBJECTS`; ``--object``)."""
-        return self.object
+        return self.object or OBJECTS[0]  # a config built without objects: the original
 
     #: The squeeze calibration grid of ``python -m tavi.bench.touch_needed --calibrate``: masses, frictions, squeezes.
     calibration_grid = ((0.03, 0.06, 0.12, 0.25), (0.75, 0.875, 1.0), tuple(np.round(np.arange(-0.1, 0.31, 0.05), 3)))
