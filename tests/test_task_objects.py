@@ -217,3 +217,17 @@ def test_tavi_run_on_a_new_object_learns_from_the_original_objects_demo(tmp_path
     assert json.loads((out / "train" / "config.json").read_text())["object"] == "square"
     for f in (out / "demos").glob("*.h5"):
         assert load_demo(f).metadata["object"] == ORIGINAL_OBJECT
+
+
+def test_the_gymnasium_ids_take_an_object():
+    import gymnasium as gym
+
+    from tavi.tasks import env_id
+
+    env = gym.make(env_id("peg_insertion"), object="thick", render_image=False)
+    try:
+        assert env.unwrapped.task.object_name == "thick"
+    finally:
+        env.close()
+    with pytest.raises(ValueError, match="its objects"):
+        gym.make(env_id("peg_insertion"), object="cube")

@@ -44,7 +44,7 @@ import numpy as np
 from .._mujoco import mujoco
 from ..robot import allegro
 from ..robot.tactile import TACTILE_SHAPE, read_tactile, sensor_addresses
-from ..tasks import DEFAULT_TASK, Condition, Placement, Task, make_task
+from ..tasks import DEFAULT_TASK, ORIGINAL_OBJECT, Condition, Placement, Task, make_task
 from ..tasks.base import ACTION_DIM
 from ..tasks.common import hand_contact_force
 from .scene import CONTROL_HZ, SUBSTEPS, CameraConfig, build_model
@@ -93,6 +93,8 @@ class TaviEnv(gym.Env):
     Args:
         task: task name or a :class:`~tavi.tasks.Task`.
         variation: variation regime (``"physics"`` or ``"full"``) when ``task`` is a name.
+        object: one of the task's objects (``tavi.tasks.object_names``) when ``task`` is a name; default the
+            original (``gym.make("tavi/PegInsertion-v0", object="square")``).
         image_size: side of the square observation image (pixels).
         render_image: if False the ``image`` observation is all zeros (faster, for scripted evaluation).
         render_mode: ``"rgb_array"`` to make :meth:`render` return frames of ``render_size`` pixels.
@@ -109,12 +111,16 @@ class TaviEnv(gym.Env):
         render_image: bool = True,
         render_mode: str | None = None,
         render_size: int = 256,
+        object: str | None = None,
     ):
         if render_mode not in (None, "rgb_array"):
             raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
         if not isinstance(image_size, int) or not 16 <= image_size <= 1024:
             raise ValueError(f"image_size must be an integer in [16, 1024], got {image_size!r}")
-        self.task: Task = make_task(task, variation=variation) if isinstance(task, str) else task
+        if object is not None and not isinstance(task, str):
+            raise ValueError("object: give it with a task name (a Task instance already holds its object)")
+        self.task: Task = make_task(task, variation=variation, object=object or ORIGINAL_OBJECT) \
+            if isinstance(task, str) else task
         self.config = self.task.config
         self.image_size = image_size
         self.render_image = render_image
