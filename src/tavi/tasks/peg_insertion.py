@@ -161,8 +161,6 @@ class PegInsertion(Task):
     def _plan(self, placement: Placement, sq: float) -> ExpertPlan:
         shift = self.peg.squeeze_shift  # where this peg's surface is, from the original's, along the squeeze
         pressed, closed = pressed_pose(CLOSE_SQUEEZE + shift), closed_pose(sq + shift)
-        pressed[1] += self.peg.index_shift
-        closed[1] += self.peg.index_shift
         release = RELEASE_HEIGHT + self.peg.release_raise
         p = (placement.x, placement.y)
         cup = CUP_POS
@@ -223,8 +221,6 @@ class PegObject(TaskObject):
         squeeze_shift: rad along :data:`SQUEEZE_DIRECTION`: how much further (+) or less far the pinch's joints
             turn to touch this peg than the original. The scripted expert's poses add it, so that its squeeze means
             the same past-the-touch on every peg; the original demonstration has 0 and knows nothing of it.
-        index_shift: rad added to the index finger's MCP (dim 1) in the expert's press and pinch: the index pushes
-            the peg onto the thumb, and a thicker peg meets it earlier.
         release_raise: m; the expert lets go of this peg this much higher above the cup (a peg held further from
             the palm would be pushed up into the pinch by the cup's floor).
     """
@@ -234,7 +230,6 @@ class PegObject(TaskObject):
     half_height: float = PEG_HALF_HEIGHT
     rgba: str = "0.85 0.2 0.15 1"
     squeeze_shift: float = 0.0
-    index_shift: float = 0.0
     release_raise: float = 0.0
 
     def __post_init__(self):
