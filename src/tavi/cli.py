@@ -93,7 +93,7 @@ def cmd_eval(args) -> int:
                        image_size=policy.image_size, **robot)
     res, episodes = evaluate(env, policy, placements=args.placements, seed=args.seed, episodes=args.episodes,
                              video_episodes=n_video, progress=not args.no_progress)
-    out = {**res.to_dict(), "object": obj}
+    out = res.to_dict()
     if args.video_dir:
         from .data import write_video
 

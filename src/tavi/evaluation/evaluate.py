@@ -23,6 +23,7 @@ class EvalResult:
     successes: int
     success_rate: float
     per_episode: list[dict]
+    object: str = "original"  # the task's object the episodes ran on (tavi.tasks.object_names)
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -82,5 +83,6 @@ def evaluate(
         })
         kept.append(ep)
     n_ok = sum(r["success"] for r in rows)
-    res = EvalResult(cfg.name, policy.name, placements, len(rows), n_ok, n_ok / len(rows), rows)
+    res = EvalResult(cfg.name, policy.name, placements, len(rows), n_ok, n_ok / len(rows), rows,
+                     getattr(task, "object_name", "original"))
     return res, kept
