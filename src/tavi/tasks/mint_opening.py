@@ -31,9 +31,6 @@ LID_MASS = 0.03
 #: N m; dry friction of the hinge: the lid stays open where it is left.
 HINGE_FRICTION = 0.07
 LID_RANGE = (0.0, 2.0)  # rad
-#: Damping of the box's free joint (N s/m, N m s/rad): air drag, negligible at the expert's speeds; with the floor
-#: it keeps a box flung by a random action from reaching speeds at which the lid's hinge diverges.
-FREE_DAMPING = 1e-3
 #: Height of the floor below the table top (m): a box knocked off the table lands there.
 FLOOR_Z = -0.7
 OPEN_ANGLE = 0.5  # rad; success: the lid at least this far open
@@ -50,7 +47,7 @@ class MintOpening(Task):
             # The floor: a box knocked off the table by a random action used to fall for the rest of the episode and
             # reach speeds at which the lid's hinge made MuJoCo unstable (docs/tasks.md, "Soak").
             f'<geom name="mint_floor" type="plane" pos="0 0 {FLOOR_Z}" size="2 2 0.1" rgba="0.3 0.3 0.3 1"/>'
-            f'<body name="mint_box"><joint name="mint_box" type="free" damping="{FREE_DAMPING}"/>'
+            f'<body name="mint_box"><freejoint name="mint_box"/>'
             f'<geom name="mint_base" type="box" size="{hx} {hy} {hz}" pos="0 0 {hz}" mass="0.05" rgba="{BOX_RGBA}" {common}/>'
             f'<geom type="box" size="{hx - 0.004} {hy - 0.004} 0.0005" pos="0 0 {2 * hz}" contype="0" conaffinity="0" '
             f'mass="0" rgba="0.95 0.95 0.95 1"/>'
