@@ -28,6 +28,7 @@ import xml.etree.ElementTree as ET
 from dataclasses import dataclass, replace
 from typing import Any
 
+import gymnasium as gym
 import numpy as np
 
 from .._mujoco import mujoco
@@ -41,10 +42,11 @@ log = logging.getLogger(__name__)
 
 #: The paper's long-horizon sequence (§IV-G): flip the sponge, pick the pliers, open the mint box.
 DEFAULT_SEQUENCE: tuple[str, ...] = ("sponge_flipping", "plier_picking", "mint_opening")
-#: Station offsets (m, world x, y) of the stages, in order: side by side along the cameras' right direction (the
-#: tasks' cameras look along (-1, 1, -1) roughly), so each station is out of the next one's view as far as the
-#: workspace allows.
-DEFAULT_OFFSETS: tuple[tuple[float, float], ...] = ((-0.13, -0.13), (0.0, 0.0), (0.13, 0.13))
+#: Station offsets (m, world x, y) of the three default stages: the sponge at the near left, the pliers (and their
+#: tray) at the right, the mint box at the far left, 0.3-0.44 m apart, so that no task's hand motion reaches another
+#: station's objects (docs/tasks.md, "Long-horizon sequence": at 0.18 m apart the privileged experts knocked each
+#: other's objects) and every expert's palm stays inside the workspace.
+DEFAULT_OFFSETS: tuple[tuple[float, float], ...] = ((-0.12, -0.22), (0.10, 0.0), (-0.12, 0.22))
 #: The palm's height (m) above which the arm moves between stations.
 CLEARANCE = 0.30
 #: Arm speed (m per control step) between stations, and control steps the hand then holds the home pose (settle).
@@ -231,15 +233,17 @@ class SequenceEnv(TaviEnv):
         :meth:`begin_stage` next."""
         options = options or {}
         conds = options.get("conditions")
-        rng = np.random.default_rng(seed)
         if conds is None:
+            rng = np.random.default_rng(seed)
             conds = [s.task.sample_condition(rng) for s in self.stations]
         conds = list(conds)
         if len(conds) != len(self.stations) or not all(isinstance(c, Condition) for c in conds):
             raise ValueError(f"sequence reset: 'conditions' must be {len(self.stations)} tavi.tasks.Condition")
         self.conditions = conds
-        # each stage's placement gets its task's jitter, from the episode's seed
-        jittered = [Condition(s.task.jitter(c.placement, rng), c.physics) for s, c in zip(self.stations, conds)]
+        # Each stage's placement gets its task's jitter drawn as a TaviEnv reset with this seed draws it, so that a
+        # stage starts from the very placement that TaviEnv.reset(seed=seed, options={"condition": c}) would give.
+        jittered = [Condition(s.task.jitter(c.placement, gym.utils.seeding.np_random(seed)[0]), c.physics)
+                    for s, c in zip(self.stations, conds)]
         self.composite.conditions = jittered
         self.composite.current = 0
         s0 = self.stations[0]

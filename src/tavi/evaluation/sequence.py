@@ -148,8 +148,13 @@ def evaluate_sequence(
 ) -> dict:
     """Run the stage ``policies`` (specs: ``openloop``, ``expert`` or run directories) one after another on the
     sequence of ``tasks`` (default :data:`~tavi.envs.sequence.DEFAULT_SEQUENCE`) at the first ``conditions`` (1-10)
-    evaluation conditions; episode seeds ``seed + i``. With ``out``, writes ``results.json``, ``report.md`` and
-    (``video``) ``sequence_00.mp4`` of the first condition there, atomically. Returns the results (JSON-able)."""
+    evaluation conditions. With ``out``, writes ``results.json``, ``report.md`` and
+    (``video``) ``sequence_00.mp4`` of the first condition there, atomically. Returns the results (JSON-able).
+
+    Every condition runs with episode seed ``seed``, as :func:`tavi.evaluation.evaluate` runs the evaluation
+    conditions: each stage then starts from the same jittered placement as that task's own evaluation, and a
+    stage's result differs from it only by what the sequence changes (where the hand comes from, the other
+    stations)."""
     from .._progress import progress_bar
     from ..io import atomic_dir, check_output_dir
     from ..tasks.touch import PrivilegedExpertPolicy
@@ -170,7 +175,7 @@ def evaluate_sequence(
         evals = [s.task.eval_conditions() for s in env.stations]
         rows, frames = [], None
         for i in progress_bar(list(range(conditions)), progress, desc="sequence", unit="condition"):
-            r = run_sequence(env, pols, [e[i] for e in evals], seed=seed + i, video=video and i == 0)
+            r = run_sequence(env, pols, [e[i] for e in evals], seed=seed, video=video and i == 0)
             frames = r.pop("frames", frames)
             rows.append({"condition": i, **r})
     finally:
