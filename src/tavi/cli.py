@@ -90,6 +90,20 @@ def cmd_eval(args) -> int:
     return 0
 
 
+def cmd_sequence(args) -> int:
+    from .evaluation.sequence import evaluate_sequence
+
+    res = evaluate_sequence(args.policies, tasks=args.tasks, conditions=args.conditions, seed=args.seed,
+                            out=args.out, overwrite=args.overwrite, variation=args.variation, video=args.video,
+                            progress=not args.no_progress)
+    if args.json:
+        print(json.dumps({k: v for k, v in res.items() if k != "per_condition"}))
+    else:
+        stages = ", ".join(f"{t} {n}/{res['conditions']}" for t, n in zip(res["tasks"], res["stage_successes"]))
+        print(f"all {len(res['tasks'])} in a row: {res['all_in_a_row']}/{res['conditions']} ({stages})")
+    return 0
+
+
 def _add_robot_options(p: argparse.ArgumentParser) -> None:
     """``--robot``, ``--reset``, ``--success``, ``--robot-timeout`` (the same settings as ``tavi train``'s)."""
     from . import argtypes as at
@@ -263,6 +277,25 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--no-progress", action="store_true", help="no progress bar")
     e.add_argument("--json", action="store_true", help="print one JSON object")
     e.set_defaults(func=cmd_eval)
+
+    q = sub.add_parser("sequence", help="run policies of several tasks one after another on one table (paper "
+                                        "§IV-G, long-horizon)")
+    q.add_argument("--policies", nargs="+", required=True, metavar="RUN",
+                   help="one per task, in order: a training run directory (or a tavi run output directory), "
+                        "openloop or expert")
+    q.add_argument("--tasks", nargs="+", choices=TASK_NAMES, metavar="TASK",
+                   help="the tasks in order (default: sponge_flipping plier_picking mint_opening)")
+    q.add_argument("--conditions", type=at.count, default=10,
+                   help="how many of the tasks' 10 evaluation conditions to run (default: %(default)s)")
+    q.add_argument("--variation", choices=("full", "physics"),
+                   help="every stage's variation regime (default: a trained run's own, else full)")
+    q.add_argument("--seed", type=at.seed, default=0, help="episode seed (default: %(default)s)")
+    q.add_argument("--out", help="write results.json and report.md (and the video) into this directory")
+    q.add_argument("--overwrite", action="store_true", help="replace a non-empty --out")
+    q.add_argument("--video", action="store_true", help="also write sequence_00.mp4 of the first condition")
+    q.add_argument("--no-progress", action="store_true", help="no progress bar")
+    q.add_argument("--json", action="store_true", help="print the summary as one JSON object")
+    q.set_defaults(func=cmd_sequence)
 
     # train and run: typed settings (tavi.learner.config.TrainConfig, tavi.pipeline.RunConfig) parsed by tyro;
     # `tavi train --help` lists them all (dotted names for the learners' sections: --drqv2.nstep 10)
