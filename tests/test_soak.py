@@ -15,8 +15,11 @@ from tavi._mujoco import mujoco
 from tavi.envs import TaviEnv
 from tavi.envs.robot import RobotEnv, SimRobot
 from tavi.robot.allegro import JOINT_HIGH, JOINT_LOW
+from tavi.tasks import TASK_NAMES
 
-TASKS = ["sponge_flipping", "peg_insertion"]
+#: Every registered task (the paper's six). The 100 000-step soaks of each are in docs/tasks.md ("Random-action
+#: soaks"): python -m tavi.bench.task_bars --task T --soak 100000.
+TASKS = list(TASK_NAMES)
 #: Largest violation allowed (rad). Through the env directly, 50 000 random steps reached 0.37 rad; the first
 #: 1000 steps of this seed went 1.6 rad past the limits before the fix.
 MARGIN = 0.3
@@ -48,6 +51,7 @@ def _soak(env, data, steps: int, seed: int) -> tuple[float, dict[str, int]]:
     return worst, warned
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("task", TASKS)
 def test_random_soak_keeps_joints_within_limits(task):
     env = TaviEnv(task, render_image=False)
@@ -59,6 +63,7 @@ def test_random_soak_keeps_joints_within_limits(task):
     assert worst < MARGIN, f"a joint went {worst:.3f} rad past its limit"
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("task", TASKS)
 def test_random_soak_through_the_safety_layer(task):
     robot = SimRobot(task, render_image=False)

@@ -31,6 +31,11 @@ LID_MASS = 0.03
 #: N m; dry friction of the hinge: the lid stays open where it is left.
 HINGE_FRICTION = 0.07
 LID_RANGE = (0.0, 2.0)  # rad
+#: N m s/rad; the hinge's viscous damping.
+HINGE_DAMPING = 0.002
+#: Damping of the box's free joint (N s/m, N m s/rad): air drag on its spin. A box flung by a random action spun up
+#: in flight past 500 rad/s (about 1 rad per 2 ms step), where the integration of box and lid diverged.
+FREE_DAMPING = 3e-4
 #: Height of the floor below the table top (m): a box knocked off the table lands there.
 FLOOR_Z = -0.7
 OPEN_ANGLE = 0.5  # rad; success: the lid at least this far open
@@ -47,13 +52,13 @@ class MintOpening(Task):
             # The floor: a box knocked off the table by a random action used to fall for the rest of the episode and
             # reach speeds at which the lid's hinge made MuJoCo unstable (docs/tasks.md, "Soak").
             f'<geom name="mint_floor" type="plane" pos="0 0 {FLOOR_Z}" size="2 2 0.1" rgba="0.3 0.3 0.3 1"/>'
-            f'<body name="mint_box"><freejoint name="mint_box"/>'
+            f'<body name="mint_box"><joint name="mint_box" type="free" damping="{FREE_DAMPING}"/>'
             f'<geom name="mint_base" type="box" size="{hx} {hy} {hz}" pos="0 0 {hz}" mass="0.05" rgba="{BOX_RGBA}" {common}/>'
             f'<geom type="box" size="{hx - 0.004} {hy - 0.004} 0.0005" pos="0 0 {2 * hz}" contype="0" conaffinity="0" '
             f'mass="0" rgba="0.95 0.95 0.95 1"/>'
             f'<body name="mint_lid" pos="{hx} 0 {2 * hz}">'
             f'<joint name="mint_hinge" type="hinge" axis="0 1 0" range="{LID_RANGE[0]} {LID_RANGE[1]}" '
-            f'frictionloss="{HINGE_FRICTION}" damping="0.002" armature="0.0001" solreffriction="0.004 1" solimpfriction="0.99 0.999 0.001"/>'
+            f'frictionloss="{HINGE_FRICTION}" damping="{HINGE_DAMPING}" armature="0.0001" solreffriction="0.004 1" solimpfriction="0.99 0.999 0.001"/>'
             f'<geom name="mint_lid_geom" type="box" size="{LID_DEPTH / 2} {hy - 0.002} {LID_THICKNESS / 2}" '
             f'pos="{-LID_DEPTH / 2} 0 {LID_THICKNESS / 2}" mass="{LID_MASS}" rgba="{LID_RGBA}" {common}/>'
             f'</body></body>'
