@@ -11,7 +11,7 @@ from tavi._mujoco import mujoco
 from tavi.cli import main
 from tavi.envs import TaviEnv
 from tavi.envs.sequence import DEFAULT_SEQUENCE, SequenceEnv
-from tavi.evaluation.sequence import _StageView, evaluate_sequence, run_sequence
+from tavi.evaluation.sequence import StageView, evaluate_sequence, run_sequence
 from tavi.tasks import Condition
 from tavi.tasks.touch import PrivilegedExpertPolicy
 
@@ -51,7 +51,7 @@ def test_scene_rests_still_and_each_stage_is_in_its_task_frame(env):
 
 
 def test_privileged_experts_succeed_three_in_a_row_at_the_nominal_condition(env):
-    policies = [PrivilegedExpertPolicy(_StageView(env, k)) for k in range(len(env.stations))]
+    policies = [PrivilegedExpertPolicy(StageView(env, k)) for k in range(len(env.stations))]
     res = run_sequence(env, policies, _nominal(env), seed=0)
     assert [r["task"] for r in res["stages"]] == list(DEFAULT_SEQUENCE)
     assert all(r["success"] and r["success_at_end"] and not r["broken"] for r in res["stages"]), res["stages"]
@@ -108,6 +108,8 @@ def test_refusals(tmp_path, capsys):
     (tmp_path / "empty").mkdir()
     assert _cli("--policies", "expert", "expert", str(tmp_path / "empty")) == 2
     assert "policy.pt: missing" in capsys.readouterr().err
+    assert _cli("--policies", "expert", "expert", "--tasks", "sponge_flipping", "sponge_flipping") == 2
+    assert "sponge_flipping appears 2 times" in capsys.readouterr().err
     assert _cli("--policies", "expert", "expert", "expert", "--conditions", "11") == 2
     assert "--conditions 11: expected 1 to 10" in capsys.readouterr().err
     out = tmp_path / "out"
@@ -148,3 +150,21 @@ def test_a_trained_run_plays_its_stage_and_a_wrong_task_is_refused(image_encoder
     # a `tavi run` output directory (its train/ holds policy.pt) in the pliers' stage
     res = evaluate_sequence(["expert", str(tmp_path / "out"), "expert"], conditions=1)
     assert res["policies"][1] == str(tmp_path / "out") and res["per_condition"][0]["stages"][1]["policy"] == "tavi:train"
+
+
+def test_every_task_composes_into_one_scene():
+    """The composition is generic: all six tasks (the bowls' adhesion actuator included) on one table."""
+    from tavi.tasks import TASK_NAMES
+
+    offsets = [(x, y) for y in (-0.25, 0.25) for x in (-0.2, 0.0, 0.2)][: len(TASK_NAMES)]
+    env = SequenceEnv(TASK_NAMES, offsets=offsets, render_image=False)
+    try:
+        env.reset(seed=0)
+        for k, s in enumerate(env.stations):
+            obs, info = env.begin_stage(k)
+            assert np.abs(obs["arm_pose"][:2] - np.asarray(s.config.home_arm[:2])).max() < 0.003
+            assert not info["success"]
+    finally:
+        env.close()
+    with pytest.raises(ValueError, match="station offsets of 2 tasks"):
+        SequenceEnv(["sponge_flipping", "mint_opening"])

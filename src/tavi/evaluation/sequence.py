@@ -41,7 +41,7 @@ class StagePolicy:
     image_size: int | None = None  # a trained run's camera size
 
 
-class _StageView:
+class StageView:
     """What :class:`tavi.tasks.touch.PrivilegedExpertPolicy` reads of an env (``task``, ``condition``), for one
     stage of a :class:`SequenceEnv`."""
 
@@ -79,6 +79,8 @@ def load_stage_policies(specs: list[str], tasks: list[str], variation: str | Non
     for t in tasks:
         if t not in TASK_NAMES:
             raise InputError(f"--tasks {t}: unknown task (one of {', '.join(TASK_NAMES)})")
+        if tasks.count(t) > 1:
+            raise InputError(f"--tasks: {t} appears {tasks.count(t)} times (one station per task)")
     out = []
     for k, (spec, task) in enumerate(zip(specs, tasks)):
         if spec == "openloop":
@@ -167,10 +169,11 @@ def evaluate_sequence(
     t0 = time.perf_counter()
     stage = load_stage_policies(list(policies), tasks, variation)
     size = next((p.image_size for p in stage if p.image_size is not None), 84)
-    env = SequenceEnv(tasks, variation=tuple(p.variation for p in stage), image_size=size,
+    trained = any(p.image_size is not None for p in stage)  # the stand-ins see no image
+    env = SequenceEnv(tasks, variation=tuple(p.variation for p in stage), image_size=size, render_image=trained,
                       render_mode="rgb_array" if video else None, isolate_views=isolate_views)
     try:
-        pols = [p.policy if p.policy is not None else PrivilegedExpertPolicy(_StageView(env, k))
+        pols = [p.policy if p.policy is not None else PrivilegedExpertPolicy(StageView(env, k))
                 for k, p in enumerate(stage)]
         evals = [s.task.eval_conditions() for s in env.stations]
         rows, frames = [], None
