@@ -149,7 +149,8 @@ def test_a_trained_run_plays_its_stage_and_a_wrong_task_is_refused(image_encoder
         evaluate_sequence([str(tmp_path / "out"), "expert", "expert"], conditions=1)
     # a `tavi run` output directory (its train/ holds policy.pt) in the pliers' stage
     res = evaluate_sequence(["expert", str(tmp_path / "out"), "expert"], conditions=1)
-    assert res["policies"][1] == str(tmp_path / "out") and res["per_condition"][0]["stages"][1]["policy"] == "tavi:train"
+    assert res["policies"][1] == str(tmp_path / "out")
+    assert res["per_condition"][0]["stages"][1]["policy"] == "tavi:train"
 
 
 def test_every_task_composes_into_one_scene():

@@ -22,23 +22,19 @@ of its package as a task); like :mod:`tavi.envs.scene`, it composes a scene from
 
 from __future__ import annotations
 
-import logging
 import math
 import xml.etree.ElementTree as ET
-from dataclasses import dataclass, replace
+from dataclasses import replace
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
 
 from .._mujoco import mujoco
-from ..robot.model import HandConfig
 from ..tasks import Condition, Placement, Task, make_task
 from ..tasks.base import ExpertPlan, TaskConfig
 from .dexterous_env import TaviEnv
 from .scene import CONTROL_HZ, _camera_xml, build_model, build_scene_xml
-
-log = logging.getLogger(__name__)
 
 #: The paper's long-horizon sequence (§IV-G): flip the sponge, pick the pliers, open the mint box.
 DEFAULT_SEQUENCE: tuple[str, ...] = ("sponge_flipping", "plier_picking", "mint_opening")
@@ -192,7 +188,6 @@ class SequenceEnv(TaviEnv):
         render_mode: str | None = None,
         render_size: int = 256,
         isolate_views: bool = True,
-        hand: HandConfig | None = None,
     ):
         tasks = list(tasks)
         if not tasks:
