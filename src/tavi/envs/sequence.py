@@ -38,10 +38,10 @@ from .scene import CONTROL_HZ, _camera_xml, build_model, build_scene_xml
 
 #: The paper's long-horizon sequence (§IV-G): flip the sponge, pick the pliers, open the mint box.
 DEFAULT_SEQUENCE: tuple[str, ...] = ("sponge_flipping", "plier_picking", "mint_opening")
-#: Station offsets (m, world x, y) of the three default stages: the sponge at the near left, the pliers (and their
-#: tray) at the right, the mint box at the far left, 0.3-0.44 m apart, so that no task's hand motion reaches another
-#: station's objects (docs/tasks.md, "Long-horizon sequence": at 0.18 m apart the privileged experts knocked each
-#: other's objects) and every expert's palm stays inside the workspace.
+#: Station offsets (m, world x, y) of the three default stages: the sponge at −y, the mint box at +y, the pliers
+#: (and their tray) between them at +x; 0.3-0.44 m apart, so that a task's hand stays clear of the other stations'
+#: objects (docs/tasks.md, "Long-horizon sequence": 0.18 m apart, the privileged experts failed stages that they
+#: pass alone) and every expert's palm stays inside the workspace.
 DEFAULT_OFFSETS: tuple[tuple[float, float], ...] = ((-0.12, -0.22), (0.10, 0.0), (-0.12, 0.22))
 #: The palm's height (m) above which the arm moves between stations.
 CLEARANCE = 0.30
