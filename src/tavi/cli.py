@@ -290,7 +290,7 @@ def build_parser() -> argparse.ArgumentParser:
     q.add_argument("--variation", choices=("full", "physics"),
                    help="every stage's variation regime (default: a trained run's own, else full)")
     q.add_argument("--seed", type=at.seed, default=0, help="episode seed (default: %(default)s)")
-    q.add_argument("--out", help="write results.json and report.md (and the video) into this directory")
+    q.add_argument("--out", help="write results.json and report.md (and the video) into this directory (default: print only)")
     q.add_argument("--overwrite", action="store_true", help="replace a non-empty --out")
     q.add_argument("--video", action="store_true", help="also write sequence_00.mp4 of the first condition")
     q.add_argument("--no-progress", action="store_true", help="no progress bar")
