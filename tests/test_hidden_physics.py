@@ -154,12 +154,14 @@ def test_a_broken_peg_is_a_failure_and_looks_broken():
         ep = run_episode(env, ConstantResidualPolicy(base, off), seed=0, condition=light, record=True)
         assert ep.broken and not ep.success
         bid = env.task.object_body_id(env.model)
-        assert np.allclose(env.model.geom_rgba[env.model.geom_bodyid == bid][:, :3], 0.15)
+        from tavi.tasks.peg_insertion import BROKEN_RGBA
+
+        assert np.allclose(env.model.geom_rgba[env.model.geom_bodyid == bid], BROKEN_RGBA)
         # It was crushed (thinner) and fell out of the pinch: it lies on the table, not in the retracted hand.
         assert env.data.xpos[bid][2] < 0.05
         geoms = env.model.geom_bodyid == bid
         assert np.all(env.model.geom_size[geoms, 0] < 0.01)
-        # The last frame shows it: the broken peg is dark where the intact one is red.
+        # The last frame shows it: the broken peg is pale where the intact one is red.
         red = lambda img: int(((img[..., 0] > 150) & (img[..., 1] < 90)).sum())  # noqa: E731
         assert red(ok.observations[-1]["image"]) > 20 and red(ep.observations[-1]["image"]) == 0
         # The next reset restores the peg.

@@ -93,6 +93,7 @@ class OfflineConfig:
         seed: the seed of ``tavi run`` whose demonstrations and image encoder are reproduced (demo ``i`` is
             recorded with seed ``seed + i``; the encoder trains with ``seed``).
         variation: the regime of the rollouts' evaluation conditions (``physics`` or ``full``).
+        eval_conditions: how many of the regime's 10 evaluation conditions (the first ones).
         random_conditions: more conditions, drawn from the ``full`` regime's training distribution with
             ``rollout_seed`` (placement spread and hidden physics) — the same set for every encoder seed.
         rollout_seed: seed of those conditions.
@@ -105,6 +106,7 @@ class OfflineConfig:
     task: str
     seed: int = 0
     variation: str = "physics"
+    eval_conditions: int = 10
     random_conditions: int = 6
     rollout_seed: int = 500
     loss: str = "tavi"
@@ -128,6 +130,20 @@ class _TrackLift:
         self.z0 = z if self.z0 is None else self.z0
         self.lift = max(self.lift, z - self.z0)
         return self.policy.act(obs, step)
+
+
+def in_view(camera, xyz) -> bool:
+    """Whether the world point ``xyz`` (m) projects inside the image of ``camera``
+    (:class:`tavi.tasks.camera.CameraConfig`) and lies in front of it."""
+    right, up, fwd = camera.axes()
+    d = np.asarray(xyz, float) - np.asarray(camera.pos, float)
+    depth = float(d @ fwd)
+    if depth <= 0:
+        return False
+    f = 1.0 / np.tan(np.radians(camera.fovy) / 2)
+    u = (d @ right) / depth * f * camera.height / camera.width
+    v = (d @ up) / depth * f
+    return bool(abs(u) <= 1 and abs(v) <= 1)
 
 
 def outcome_of(success: bool, broken: bool, lift: float) -> str:
@@ -165,14 +181,16 @@ def rollout_policies(env, base: np.ndarray) -> dict:
 
 def _rollout_key(cfg: OfflineConfig) -> str:
     import hashlib
+    import inspect
 
     from tavi.tasks import make_task
 
     h = hashlib.sha256()
     for v in ("physics", "full"):
         h.update(make_task(cfg.task, variation=v).fingerprint().encode())
-    h.update(Path(__file__).read_bytes())  # the policy set and the outcome classes
-    h.update(repr((cfg.variation, cfg.random_conditions, cfg.rollout_seed, cfg.episode_frames)).encode())
+    for fn in (rollout_policies, outcome_of, in_view, collect_rollouts):  # the policy set and the outcome classes
+        h.update(inspect.getsource(fn).encode())
+    h.update(repr((cfg.variation, cfg.eval_conditions, cfg.random_conditions, cfg.rollout_seed, cfg.episode_frames)).encode())
     return h.hexdigest()[:12]
 
 
@@ -180,7 +198,7 @@ def collect_rollouts(cfg: OfflineConfig, cache: Path | None = None, progress: bo
     """Roll the policy set (:func:`rollout_policies`) out on the regime's 10 evaluation conditions and on
     ``cfg.random_conditions`` conditions of the full regime. Returns ``frames`` (N, F, H, W, 3) uint8 (the last
     ``cfg.episode_frames`` observations' images, what the OT reward matches), ``outcome`` (N,) str, ``policy``
-    (N,) str, ``condition`` (N,) int. Cached in ``cache`` (an .npz keyed on the task's fingerprint and these
+    (N,) str, ``condition`` (N,) int and ``in_view`` (N,) bool (the object's final centre inside the image). Cached in ``cache`` (an .npz keyed on the task's fingerprint and these
     settings); the expert demonstration the open-loop policies replay is the scripted expert's at the nominal
     condition, as ``tavi run`` records it."""
     from tavi.envs import TaviEnv
@@ -192,12 +210,12 @@ def collect_rollouts(cfg: OfflineConfig, cache: Path | None = None, progress: bo
     if path is not None and path.is_file():
         with np.load(path) as z:
             return {k: z[k] for k in z.files}
-    conds = list(make_task(cfg.task, variation=cfg.variation).eval_conditions())
+    conds = list(make_task(cfg.task, variation=cfg.variation).eval_conditions())[:cfg.eval_conditions]
     rng = np.random.default_rng(cfg.rollout_seed)
     full = make_task(cfg.task, variation="full")
     conds += [full.sample_condition(rng) for _ in range(cfg.random_conditions)]
     env = TaviEnv(cfg.task, variation=cfg.variation)
-    rows: dict[str, list] = {"frames": [], "outcome": [], "policy": [], "condition": []}
+    rows: dict[str, list] = {"frames": [], "outcome": [], "policy": [], "condition": [], "in_view": []}
     try:
         demo = run_episode(env, ExpertPolicy(env.task), placement=env.config.nominal, seed=0, record=True)
         base = np.asarray(demo.actions)
@@ -209,6 +227,7 @@ def collect_rollouts(cfg: OfflineConfig, cache: Path | None = None, progress: bo
                 ep = run_episode(env, tracked, seed=k, condition=c, record=True)
                 rows["frames"].append(np.stack([o["image"] for o in ep.observations[-cfg.episode_frames:]]))
                 rows["outcome"].append(outcome_of(ep.success, ep.broken, tracked.lift))
+                rows["in_view"].append(in_view(env.camera, env.data.xpos[env.task.object_body_id(env.model)]))
                 rows["policy"].append(name)
                 rows["condition"].append(k)
             log.info("%s: %s on %d conditions: %s (%.0f s)", cfg.task, name, len(conds),
@@ -216,7 +235,8 @@ def collect_rollouts(cfg: OfflineConfig, cache: Path | None = None, progress: bo
     finally:
         env.close()
     out = {"frames": np.stack(rows["frames"]).astype(np.uint8), "outcome": np.array(rows["outcome"]),
-           "policy": np.array(rows["policy"]), "condition": np.array(rows["condition"])}
+           "policy": np.array(rows["policy"]), "condition": np.array(rows["condition"]),
+           "in_view": np.array(rows["in_view"], bool)}
     if path is not None:
         with atomic_file(path, suffix=".npz") as tmp:
             np.savez_compressed(tmp, **out)
@@ -298,6 +318,8 @@ def offline_ranking(cfg: OfflineConfig, cache: str | Path = DEFAULT_CACHE, progr
     ret = ot_returns(load_encoder(enc_path), ro["frames"], expert.image[-1], cfg.episode_frames)
     res = {"task": cfg.task, "seed": cfg.seed, "variation": cfg.variation, "loss": cfg.loss,
            "encoder_kwargs": dict(cfg.encoder_kwargs), "rollouts": int(len(ret)), **ranking_of(ret, ro["outcome"]),
+           "in_view": {o: float(ro["in_view"][ro["outcome"] == o].mean()) for o in OUTCOMES
+                       if (ro["outcome"] == o).any()},
            "by_policy": {p: "".join(o[0].upper() for o in ro["outcome"][ro["policy"] == p])
                          for p in dict.fromkeys(ro["policy"].tolist())},
            "rollout_s": round(t_ro, 1), "encoder_s": round(t_enc, 1), "encoder": str(enc_path)}
@@ -337,7 +359,8 @@ def offline_main(args) -> list[dict]:
     for task in args.task:
         for seed in args.seed or [0]:
             cfg = OfflineConfig(task=task, seed=seed, variation=args.variation, loss=args.loss,
-                                encoder_kwargs=tuple(kw), demos=args.demos, random_conditions=args.random_conditions)
+                                encoder_kwargs=tuple(kw), demos=args.demos, random_conditions=args.random_conditions,
+                                eval_conditions=args.eval_conditions)
             rows.append(offline_ranking(cfg, args.cache, progress=False))
             r = rows[-1]
             log.info("%s seed %d: AUROC all %s broken %s dropped %s missed %s", task, seed, _fmt(r["auroc_all"]),
@@ -364,7 +387,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--encoder-arg", action="append", default=[], metavar="KEY=VALUE",
                    help="a train_command setting (e.g. augment=true, joint_weight=5, steps=3000)")
     p.add_argument("--demos", type=int, default=19, help="demonstrations besides the expert's (tavi run: 19)")
-    p.add_argument("--random-conditions", type=int, default=6)
+    p.add_argument("--eval-conditions", type=int, default=10, help="how many of the regime's evaluation conditions")
+    p.add_argument("--random-conditions", type=int, default=6, help="random conditions of the full regime")
     p.add_argument("--cache", type=Path, default=DEFAULT_CACHE)
     p.add_argument("--out", default=None, help="write the offline results as JSON here")
     p.add_argument("--overwrite", action="store_true")

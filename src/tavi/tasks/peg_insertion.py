@@ -55,6 +55,10 @@ CUP_WALL = 0.006
 CUP_HEIGHT = 0.06
 BROKEN_FRICTION = 0.05
 BROKEN_RADIUS_FRACTION = 1 / 3
+#: A crushed peg turns pale (stress-whitened plastic): a peg crushed as the hand sets it into the cup stays in the
+#: cup, and there a dark sliver looked to the OT reward's image encoder much like the red peg's shadowed top, a
+#: pale one does not (docs/experiments/2026-12-15-reward-ranking.md).
+BROKEN_RGBA = (0.92, 0.9, 0.86, 1.0)
 #: The control step at which the tactile law reads the pads: the closing pinch has the peg's weight on the fingers.
 READ_STEP = 35
 
@@ -97,10 +101,11 @@ class PegInsertion(Task):
         return TactileLoadLaw(base_actions, self, w, read=READ_STEP)
 
     def mark_broken(self, model) -> None:
-        """A broken peg is crushed: dark grey, a third of its radius, its friction down to :data:`BROKEN_FRICTION`.
-        It falls out of the pinch wherever it broke, so the final frames never show it in the cup."""
-        super().mark_broken(model)
+        """A broken peg is crushed: pale (:data:`BROKEN_RGBA`), a third of its radius, its friction down to
+        :data:`BROKEN_FRICTION`. It falls out of the pinch wherever it broke: on the table, or, crushed as the hand
+        sets it down, into the cup."""
         geoms = np.flatnonzero(model.geom_bodyid == self.object_body_id(model))
+        model.geom_rgba[geoms] = BROKEN_RGBA
         model.geom_friction[geoms, 0] = BROKEN_FRICTION
         model.geom_size[geoms, 0] = PEG_RADIUS * BROKEN_RADIUS_FRACTION
 

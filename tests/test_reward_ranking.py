@@ -1,0 +1,88 @@
+"""The offline reward-ranking benchmark (``python -m tavi.bench.reward_auroc --offline``)."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from tavi.bench.reward_auroc import OUTCOMES, in_view, main, ot_returns, outcome_of, ranking_of
+
+
+def test_outcome_classes():
+    assert outcome_of(True, False, 0.0) == "success"
+    assert outcome_of(False, True, 0.1) == "broken"
+    assert outcome_of(False, False, 0.05) == "dropped"
+    assert outcome_of(False, False, 0.005) == "missed"
+
+
+def test_ranking_per_failure_mode():
+    ret = np.array([-1.0, -1.5, -2.0, -0.5, -3.0, -3.0])
+    out = np.array(["success", "success", "broken", "dropped", "missed", "missed"])
+    r = ranking_of(ret, out)
+    assert r["counts"] == {"success": 2, "broken": 1, "dropped": 1, "missed": 2}
+    assert r["auroc_broken"] == 1.0 and r["auroc_dropped"] == 0.0 and r["auroc_missed"] == 1.0
+    assert r["auroc_all"] == pytest.approx(0.75)
+    assert ranking_of(ret[:2], out[:2])["auroc_broken"] is None  # no failure of that kind
+
+
+def test_in_view_of_the_default_camera():
+    from tavi.tasks.camera import CameraConfig
+
+    cam = CameraConfig()
+    assert in_view(cam, cam.target)
+    assert in_view(cam, (*cam.backproject(0.05, 0.95), 0.0))
+    assert not in_view(cam, (0.06, -0.6, 0.0))  # far in front of the table, below the image
+    assert not in_view(cam, np.asarray(cam.pos) + (np.asarray(cam.pos) - np.asarray(cam.target)))  # behind
+
+
+class _Mean:
+    """A toy encoder: the image's mean colour (3 features)."""
+
+    def encode(self, x):
+        return np.asarray(x, float).reshape(len(x), -1, 3).mean(axis=1) + 1e-3
+
+
+def test_ot_returns_is_the_trainers_reward_sum():
+    from tavi.reward import RewardConfig
+    from tavi.reward.ot import ot_rewards
+
+    rng = np.random.default_rng(0)
+    frames = rng.integers(0, 255, (3, 12, 4, 4, 3), dtype=np.uint8)
+    goal = frames[0, -1]
+    ret = ot_returns(_Mean(), frames, goal)
+    enc = _Mean()
+    want = [ot_rewards(enc.encode(f), enc.encode(goal[None]), RewardConfig())[0].sum() for f in frames]
+    np.testing.assert_allclose(ret, want)
+    assert ret[0] > ret[1:].min()  # the episode whose last frame is the goal is not the worst
+
+
+def test_offline_needs_a_task(capsys):
+    assert main(["--offline"]) == 2
+    assert "error: --offline needs --task" in capsys.readouterr().err
+    assert main(["--offline", "--task", "peg_insertion", "--encoder-arg", "steps"]) == 2
+    assert "KEY=VALUE" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_offline_benchmark_tiny(tmp_path, capsys):
+    """End to end at a tiny size: 2 demonstrations, a 5-step encoder, 2 evaluation conditions; then from the
+    caches (no re-rolling, no retraining) with the same numbers."""
+    args = ["--offline", "--task", "peg_insertion", "--seed", "3", "--demos", "1", "--eval-conditions", "2",
+            "--random-conditions", "0", "--encoder-arg", "steps=5", "--cache", str(tmp_path / "c"), "--json"]
+    assert main(args + ["--out", str(tmp_path / "r.json")]) == 0
+    rows = json.loads(capsys.readouterr().out)
+    assert len(rows) == 1 and rows[0]["task"] == "peg_insertion" and rows[0]["seed"] == 3
+    r = rows[0]
+    assert r["rollouts"] == sum(r["counts"].values()) == 2 * len(r["by_policy"])
+    assert set(r["counts"]) == set(OUTCOMES) and r["counts"]["success"] >= 2  # the privileged expert
+    assert all(v is None or 0.0 <= v <= 1.0 for k, v in r.items() if k.startswith("auroc"))
+    assert json.loads((tmp_path / "r.json").read_text()) == rows
+    caches = sorted(p.name for p in (tmp_path / "c" / "peg_insertion").iterdir())
+    assert any(n.startswith("rollouts_") for n in caches) and any(n.startswith("image_tavi_s3") for n in caches)
+    assert main(args) == 0
+    again = json.loads(capsys.readouterr().out)[0]
+    assert again["rollout_s"] < r["rollout_s"] and again["auroc_all"] == r["auroc_all"]
+    assert main(args + ["--out", str(tmp_path / "r.json")]) == 2  # an existing output needs --overwrite
+    assert "exists" in capsys.readouterr().err
