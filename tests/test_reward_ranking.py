@@ -86,3 +86,36 @@ def test_offline_benchmark_tiny(tmp_path, capsys):
     assert again["rollout_s"] < r["rollout_s"] and again["auroc_all"] == r["auroc_all"]
     assert main(args + ["--out", str(tmp_path / "r.json")]) == 2  # an existing output needs --overwrite
     assert "exists" in capsys.readouterr().err
+
+
+def test_a_peg_crushed_in_the_cup_looks_pale_not_like_a_success():
+    """A peg crushed as the hand sets it into the cup stays in the cup: its last frame must not look like the red
+    peg standing there (it did when a crushed peg was dark grey: the OT reward ranked it with the successes)."""
+    from tavi.envs import TaviEnv
+    from tavi.evaluation import ExpertPolicy, OpenLoopPolicy, run_episode
+    from tavi.tasks.peg_insertion import CUP_INNER_RADIUS, CUP_POS, SQUEEZE_DIRECTION
+    from tavi.tasks.touch import ConstantResidualPolicy
+
+    env = TaviEnv("peg_insertion", variation="physics")
+    try:
+        base = np.asarray(run_episode(env, ExpertPolicy(env.task), placement=env.config.nominal, seed=0,
+                                      record=True).actions)
+        cond = env.task.eval_conditions()[2]  # 63 g: the +0.1 rad squeeze holds it and crushes it at the cup
+        ok = run_episode(env, OpenLoopPolicy(base), seed=0, condition=cond, record=True)
+        off = np.zeros(23)
+        off[:16] = 0.1 * SQUEEZE_DIRECTION
+        ep = run_episode(env, ConstantResidualPolicy(base, off), seed=0, condition=cond, record=True)
+        x, y, _ = env.data.xpos[env.task.object_body_id(env.model)]
+    finally:
+        env.close()
+    assert ok.success and ep.broken and not ep.success
+    assert np.hypot(x - CUP_POS[0], y - CUP_POS[1]) < CUP_INNER_RADIUS  # it stayed in the cup
+
+    def red(img):
+        return int(((img[..., 0] > 150) & (img[..., 1] < 90)).sum())
+
+    def pale(img):
+        return int((img.min(axis=-1) > 170).sum())
+
+    a, b = ok.observations[-1]["image"], ep.observations[-1]["image"]
+    assert red(a) > 10 and red(b) == 0 and pale(b) > 0 and pale(a) == 0

@@ -18,7 +18,9 @@ records the demonstrations and trains the image encoder exactly as ``tavi run --
 fixed, varied set of episodes (privileged expert, open-loop replay, too hard / too light constant squeezes, arm
 offsets; on the regime's 10 evaluation conditions and 6 random conditions of the full regime) and reports the AUROC
 of the per-episode OT return (the trainer's reward, before its positive scale) for success against each failure
-mode: broken, dropped (lifted, then lost), missed (never lifted). Rollouts, demonstrations and encoders are cached.
+mode: broken, dropped (lifted, then lost), missed (never lifted) — over all rollouts, over the regime's evaluation
+conditions alone and over the full regime's random conditions alone. Rollouts, demonstrations and encoders are
+cached.
 """
 
 from __future__ import annotations
@@ -316,8 +318,12 @@ def offline_ranking(cfg: OfflineConfig, cache: str | Path = DEFAULT_CACHE, progr
     t_enc = time.perf_counter() - t0 - t_ro
     expert = load_demos(demo_dir)[0]
     ret = ot_returns(load_encoder(enc_path), ro["frames"], expert.image[-1], cfg.episode_frames)
+    regime = ro["condition"] < cfg.eval_conditions
     res = {"task": cfg.task, "seed": cfg.seed, "variation": cfg.variation, "loss": cfg.loss,
            "encoder_kwargs": dict(cfg.encoder_kwargs), "rollouts": int(len(ret)), **ranking_of(ret, ro["outcome"]),
+           # the regime's evaluation conditions alone, and the random conditions of the full regime alone
+           "eval": ranking_of(ret[regime], ro["outcome"][regime]),
+           "random": ranking_of(ret[~regime], ro["outcome"][~regime]) if (~regime).any() else None,
            "in_view": {o: float(ro["in_view"][ro["outcome"] == o].mean()) for o in OUTCOMES
                        if (ro["outcome"] == o).any()},
            "by_policy": {p: "".join(o[0].upper() for o in ro["outcome"][ro["policy"] == p])
@@ -401,13 +407,17 @@ def main(argv: list[str] | None = None) -> int:
             if args.json:
                 print(json.dumps(rows))
             else:
-                print(f"{'task':16s} {'seed':>4s} {'loss':12s} {'S/B/D/M':>12s} {'all':>6s} {'broken':>6s} "
-                      f"{'dropped':>7s} {'missed':>6s}")
+                print(f"{'task':16s} {'seed':>4s} {'loss':12s} {'conditions':10s} {'S/B/D/M':>12s} {'all':>6s} "
+                      f"{'broken':>6s} {'dropped':>7s} {'missed':>6s}")
                 for r in rows:
-                    c = r["counts"]
-                    n = f"{c['success']}/{c['broken']}/{c['dropped']}/{c['missed']}"
-                    print(f"{r['task']:16s} {r['seed']:4d} {r['loss']:12s} {n:>12s} {_fmt(r['auroc_all']):>6s} "
-                          f"{_fmt(r['auroc_broken']):>6s} {_fmt(r['auroc_dropped']):>7s} {_fmt(r['auroc_missed']):>6s}")
+                    for part, x in (("all", r), (args.variation, r["eval"]), ("random", r["random"])):
+                        if x is None:
+                            continue
+                        c = x["counts"]
+                        n = f"{c['success']}/{c['broken']}/{c['dropped']}/{c['missed']}"
+                        print(f"{r['task']:16s} {r['seed']:4d} {r['loss']:12s} {part:10s} {n:>12s} "
+                              f"{_fmt(x['auroc_all']):>6s} {_fmt(x['auroc_broken']):>6s} "
+                              f"{_fmt(x['auroc_dropped']):>7s} {_fmt(x['auroc_missed']):>6s}")
             return 0
         if not args.runs:
             raise InputError("give training run directories, or --offline --task T")
