@@ -92,16 +92,16 @@ def test_a_peg_crushed_in_the_cup_looks_pale_not_like_a_success():
     """A peg crushed as the hand sets it into the cup stays in the cup: its last frame must not look like the red
     peg standing there (it did when a crushed peg was dark grey: the OT reward ranked it with the successes)."""
     from tavi.envs import TaviEnv
-    from tavi.evaluation import ExpertPolicy, OpenLoopPolicy, run_episode
+    from tavi.evaluation import ExpertPolicy, run_episode
     from tavi.tasks.peg_insertion import CUP_INNER_RADIUS, CUP_POS, SQUEEZE_DIRECTION
-    from tavi.tasks.touch import ConstantResidualPolicy
+    from tavi.tasks.touch import ConstantResidualPolicy, PrivilegedExpertPolicy
 
     env = TaviEnv("peg_insertion", variation="physics")
     try:
         base = np.asarray(run_episode(env, ExpertPolicy(env.task), placement=env.config.nominal, seed=0,
                                       record=True).actions)
         cond = env.task.eval_conditions()[2]  # 63 g: the +0.1 rad squeeze holds it and crushes it at the cup
-        ok = run_episode(env, OpenLoopPolicy(base), seed=0, condition=cond, record=True)
+        ok = run_episode(env, PrivilegedExpertPolicy(env), seed=0, condition=cond, record=True)
         off = np.zeros(23)
         off[:16] = 0.1 * SQUEEZE_DIRECTION
         ep = run_episode(env, ConstantResidualPolicy(base, off), seed=0, condition=cond, record=True)
