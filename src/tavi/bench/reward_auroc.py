@@ -84,6 +84,9 @@ def reward_ranking(history: list[dict]) -> dict:
 #: lifted (2 cm or more above where it started) but the test failed (dropped, or put down wrong); never lifted.
 OUTCOMES = ("success", "broken", "dropped", "missed")
 LIFTED = 0.02
+#: The version of the rollout set (policies, outcome classes, what is stored): part of the rollout cache's key, so
+#: bump it with any change of :func:`rollout_policies`, :func:`outcome_of` or :func:`collect_rollouts`.
+ROLLOUT_SET_VERSION = 1
 
 
 @dataclass(frozen=True)
@@ -183,16 +186,14 @@ def rollout_policies(env, base: np.ndarray) -> dict:
 
 def _rollout_key(cfg: OfflineConfig) -> str:
     import hashlib
-    import inspect
 
     from tavi.tasks import make_task
 
     h = hashlib.sha256()
     for v in ("physics", "full"):
         h.update(make_task(cfg.task, variation=v).fingerprint().encode())
-    for fn in (rollout_policies, outcome_of, in_view, collect_rollouts):  # the policy set and the outcome classes
-        h.update(inspect.getsource(fn).encode())
-    h.update(repr((cfg.variation, cfg.eval_conditions, cfg.random_conditions, cfg.rollout_seed, cfg.episode_frames)).encode())
+    h.update(repr((ROLLOUT_SET_VERSION, cfg.variation, cfg.eval_conditions, cfg.random_conditions, cfg.rollout_seed,
+                   cfg.episode_frames)).encode())
     return h.hexdigest()[:12]
 
 
@@ -200,8 +201,9 @@ def collect_rollouts(cfg: OfflineConfig, cache: Path | None = None, progress: bo
     """Roll the policy set (:func:`rollout_policies`) out on the regime's 10 evaluation conditions and on
     ``cfg.random_conditions`` conditions of the full regime. Returns ``frames`` (N, F, H, W, 3) uint8 (the last
     ``cfg.episode_frames`` observations' images, what the OT reward matches), ``outcome`` (N,) str, ``policy``
-    (N,) str, ``condition`` (N,) int and ``in_view`` (N,) bool (the object's final centre inside the image). Cached in ``cache`` (an .npz keyed on the task's fingerprint and these
-    settings); the expert demonstration the open-loop policies replay is the scripted expert's at the nominal
+    (N,) str, ``condition`` (N,) int and ``in_view`` (N,) bool (the object's final centre inside the image).
+    Cached in ``cache`` (an .npz keyed on the task's fingerprint, :data:`ROLLOUT_SET_VERSION` and these settings);
+    the expert demonstration the open-loop policies replay is the scripted expert's at the nominal
     condition, as ``tavi run`` records it."""
     from tavi.envs import TaviEnv
     from tavi.evaluation import ExpertPolicy, run_episode
