@@ -253,6 +253,7 @@ def offline_encoder(cfg: OfflineConfig, cache: Path, progress: bool = False) -> 
     image encoder trained on them by ``train_command`` with ``tavi run``'s settings plus ``cfg.encoder_kwargs``.
     Both cached under ``cache/TASK`` (keyed on the task's fingerprint and the settings)."""
     import hashlib
+    import inspect
 
     from tavi.data.record import record_task_demos
     from tavi.data.training import DemoRequirements, load_training_demos
@@ -266,7 +267,8 @@ def offline_encoder(cfg: OfflineConfig, cache: Path, progress: bool = False) -> 
         with atomic_dir(demo_dir, overwrite=True) as tmp:
             record_task_demos(cfg.task, tmp, extra=cfg.demos, seed=cfg.seed, video=False, overwrite=True)
     kw = dict(cfg.encoder_kwargs)
-    tag = hashlib.sha256(repr((cfg.loss, sorted(kw.items()), demo_dir.name)).encode()).hexdigest()[:10]
+    defaults = {k: v.default for k, v in inspect.signature(train_command).parameters.items()}
+    tag = hashlib.sha256(repr((cfg.loss, sorted({**defaults, **kw}.items()), demo_dir.name)).encode()).hexdigest()[:10]
     enc = Path(cache) / cfg.task / f"image_{cfg.loss}_s{cfg.seed}_{tag}.pt"
     if not enc.is_file():
         demos = load_training_demos(demo_dir, DemoRequirements.of_task(task, 84))

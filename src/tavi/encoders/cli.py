@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import argparse
 import json
 import logging
 from pathlib import Path
@@ -67,7 +68,7 @@ def train_command(task: str, kind: str, loss: str, out: Path | None = None, demo
                   k: int = 5, val_fraction: float = 0.1, seed: int = 0, threads: int | None = 1,
                   max_minutes: float | None = None, logdir: Path | None = None, tactile_repr: str = "image",
                   play_episodes: int = 40, play_steps: int = 42, weights: str | None = None,
-                  augment: bool = False, root: Path = DEFAULT_ROOT, progress: bool = True,
+                  augment: bool = True, root: Path = DEFAULT_ROOT, progress: bool = True,
                   overwrite: bool = False, demo=None) -> dict:
     """Train (or, for ``pretrained``, wrap) one encoder and save it; returns a summary dict.
 
@@ -341,7 +342,8 @@ def add_encoder_commands(subparsers) -> None:
     t.add_argument("--tactile-repr", choices=("image", "stack", "raw"), default="image")
     t.add_argument("--play-episodes", type=at.count, help="tactile play episodes to collect (default 40)")
     t.add_argument("--play-steps", type=at.count, default=42, help="steps per play episode (default %(default)s)")
-    t.add_argument("--augment", action="store_true", help="random ±4 px image shifts (not for byol)")
+    t.add_argument("--augment", action=argparse.BooleanOptionalAction, default=True,
+                   help="random ±4 px image shifts of the training images (default on; not for byol)")
     t.add_argument("--weights", help="ImageNet resnet18 state_dict file (--loss pretrained)")
     t.set_defaults(func=_cmd_train)
 

@@ -40,8 +40,10 @@ IMAGE_LOSSES = ("tavi", "contrastive", "joint", "byol", "bc")
 class TrainConfig:
     """Training settings. ``joint_weight`` is λ of the TAVI loss (see README: chosen so that λ·MSE ≈ InfoNCE).
 
-    ``augment``: random ±4 px shifts of the training images for the tavi/contrastive/joint/bc losses (off by
-    default, as in the authors' code; BYOL always uses its own augmentations).
+    ``augment``: random ±4 px shifts of the training images for the tavi/contrastive/joint/bc losses (on by
+    default since 2026-12-15: without them the InfoNCE encoder was hypersensitive to a few pixels and the OT reward
+    misranked outcomes, docs/experiments/2026-12-15-reward-ranking.md; the authors' code uses none; BYOL always
+    uses its own augmentations).
 
     ``threads``: torch CPU threads (None: torch's default). 1 by default: on a small shared CPU, multi-threaded
     torch slows down by up to 10× when another process holds a core (threads spin waiting for each other).
@@ -62,7 +64,7 @@ class TrainConfig:
     max_minutes: float | None = None
     seed: int = 0
     threads: int | None = 1
-    augment: bool = False
+    augment: bool = True
     # InfoNCE: leave out of the negatives the keys whose anchor is within this fraction of the episode of the
     # query's (the same moment of another demonstration). 0 = every other key is a negative (in-batch negatives).
     phase_window: float = 0.0
