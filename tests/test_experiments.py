@@ -50,7 +50,6 @@ def test_frames_grid_runs_all_frames_as_an_option():
     (("nope",), "unknown experiment"),
     (("table1", ("no_such_task",)), "unknown task"),
     (("table1", None, 0), "--seeds"),
-    (("camera",), "bowl_unstacking"),
 ])
 def test_bad_experiment_settings_are_clear_errors(args, words):
     with pytest.raises(ValueError, match=words):

@@ -63,10 +63,23 @@ count0 = int_at_least(0)
 pixels = int_at_least(1)
 #: The simulated camera's image side, px (what :class:`tavi.envs.TaviEnv` accepts).
 camera_pixels = int_in(16, 1024)
+
+
+def camera_shift(text: str) -> str:
+    """A camera shift (:func:`tavi.tasks.camera.parse_camera_shift`), kept as its text."""
+    from .tasks.camera import parse_camera_shift
+
+    try:
+        parse_camera_shift(text)
+    except ValueError as e:
+        raise argparse.ArgumentTypeError(str(e).removeprefix("camera_shift: ")) from None
+    return text
+
+
 #: Rates (Hz), durations (s, min), learning rates, temperatures.
 positive = float_above(0.0)
 #: Thresholds and weights that may be zero.
 nonnegative = float_at_least(0.0)
 
-__all__ = ["camera_pixels", "count", "count0", "float_above", "float_at_least", "float_in", "int_at_least",
+__all__ = ["camera_pixels", "camera_shift", "count", "count0", "float_above", "float_at_least", "float_in", "int_at_least",
            "int_in", "nonnegative", "pixels", "positive", "seed"]

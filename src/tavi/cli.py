@@ -45,7 +45,8 @@ def cmd_eval(args) -> int:
     if args.demo and args.policy != "openloop":
         raise InputError(f"--demo {args.demo}: only used with --policy openloop, not {args.policy!r}")
     variation = args.variation or "full"
-    robot = {"robot": args.robot, "reset": args.reset, "success": args.success, "timeout": args.robot_timeout}
+    robot = {"robot": args.robot, "reset": args.reset, "success": args.success, "timeout": args.robot_timeout,
+             "camera_shift": args.camera_shift or "none", "camera_seed": args.seed}
     if args.policy == "expert":  # the scripted expert, told each episode's hidden physics (an upper bound)
         from .tasks.touch import PrivilegedExpertPolicy
 
@@ -70,6 +71,7 @@ def cmd_eval(args) -> int:
         policy = load_policy(args.policy)
         if policy.task != args.task:
             raise InputError(f"{args.policy}: trained on {policy.task!r}, not on --task {args.task!r}")
+        robot["camera_shift"] = args.camera_shift or policy.camera_shift
         env = make_env(args.task, image_size=policy.image_size, variation=args.variation or policy.variation,
                        **robot)
     res, episodes = evaluate(env, policy, placements=args.placements, seed=args.seed, episodes=args.episodes,
@@ -252,6 +254,9 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--variation", choices=("full", "physics"),
                    help="variation regime: full (hidden physics + the task's placement ranges) or physics (hidden "
                         "physics, small placement jitter); default: a trained run's own, else full")
+    e.add_argument("--camera-shift", type=at.camera_shift,
+                   help="the camera moved (paper Table IV): none, 2cm, 2-10cm (per episode), 12cm+rotation or "
+                        "RIGHT,UP,FORWARD[,YAW] (m, deg); default: a trained run's own, else none")
     e.add_argument("--seed", type=at.seed, default=0, help="episode seed (default: %(default)s)")
     e.add_argument("--episodes", type=at.count, default=10,
                    help="number of random placements (default: %(default)s)")

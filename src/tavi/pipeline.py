@@ -141,7 +141,8 @@ def run_main(config: RunConfig) -> dict:
 
     # 4. evaluation at the 10 evaluation conditions: the trained policy against its open-loop base policy
     policy = load_policy(out / "train")
-    robot = {"robot": cfg.robot, "reset": cfg.reset, "success": cfg.success, "timeout": cfg.robot_timeout}
+    robot = {"robot": cfg.robot, "reset": cfg.reset, "success": cfg.success, "timeout": cfg.robot_timeout,
+             "camera_shift": cfg.camera_shift, "camera_seed": seed}
     eval_env = make_env(trainer.task, image_size=cfg.image_size, **robot)
     tavi_res, eps = evaluate(eval_env, policy, placements="eval", seed=seed, video_episodes=2, final_frames=True)
     videos = [str(write_video(ep.frames, out / "eval" / f"tavi_{i:02d}.mp4")) for i, ep in enumerate(eps[:2])]
@@ -155,6 +156,7 @@ def run_main(config: RunConfig) -> dict:
     wall = time.perf_counter() - t0
     results = {
         "task": task, "method": cfg.method, "learner": cfg.learner, "variation": cfg.variation,
+        "camera_shift": cfg.camera_shift,
         "policy_inputs": list(cfg.inputs), "reward_features": cfg.reward, "seed": seed, "quick": config.quick,
         "success_rate": tavi_res.success_rate, "base_success_rate": base_res.success_rate,
         "successes": tavi_res.successes, "base_successes": base_res.successes, "episodes": tavi_res.episodes,
@@ -194,7 +196,7 @@ def _run_offline(config: RunConfig) -> dict:
 
         demos = load_training_demos(cfg.demo, DemoRequirements.of_task(make_task(cfg.task), cfg.image_size))
     return run_baseline(cfg.method, cfg.task, config.out, seed=cfg.seed, quick=config.quick, demos=demos,
-                        overwrite=config.overwrite, progress=config.progress)
+                        overwrite=config.overwrite, progress=config.progress, camera_shift=cfg.camera_shift)
 
 
 def demo_actions(task: str, seed: int = 0) -> np.ndarray:

@@ -93,7 +93,8 @@ def _train_image_encoder_on(demos, path: Path, seed: int, quick: bool, task: str
 def run_baseline(method: str, task: str, out: str | os.PathLike, seed: int = 0, quick: bool = False,
                  demos: list | None = None, *, image_encoder: str | os.PathLike | None = None,
                  tactile: str = "sums", settings: dict | None = None, n_demos: int = N_EXTRA_DEMOS,
-                 overwrite: bool = False, torch_threads: int = 1, progress: bool = True) -> dict:
+                 overwrite: bool = False, torch_threads: int = 1, progress: bool = True,
+                 camera_shift: str = "none") -> dict:
     """Fit an offline baseline on a task's demonstrations and evaluate it at the task's 10 evaluation placements.
 
     Args:
@@ -110,6 +111,8 @@ def run_baseline(method: str, task: str, out: str | os.PathLike, seed: int = 0, 
             tactile encoder on the task's play data) or a tactile encoder file.
         settings: :class:`~tavi.baselines.tdex.TDexConfig` / :class:`~tavi.baselines.bet.BeTConfig` fields.
         n_demos: scripted demos besides the expert demo (when ``demos`` is None).
+        camera_shift: the camera moved for the evaluation, not for the demos (paper Table IV;
+            :func:`tavi.tasks.camera.parse_camera_shift`).
         torch_threads: torch CPU threads for the whole run (0: leave torch's setting); one by default, as for
             ``tavi run`` (small networks on a busy CPU are many times slower with two threads).
 
@@ -130,6 +133,12 @@ def run_baseline(method: str, task: str, out: str | os.PathLike, seed: int = 0, 
         raise InputError(f"unknown baseline method {method!r}; expected one of {', '.join(METHODS)}")
     if task not in TASK_NAMES:
         raise InputError(f"unknown task {task!r}; known tasks: {', '.join(TASK_NAMES)}")
+    from ..tasks.camera import parse_camera_shift
+
+    try:
+        parse_camera_shift(camera_shift)
+    except ValueError as e:
+        raise InputError(str(e)) from None
     if not isinstance(n_demos, int) or n_demos < 0:
         raise InputError(f"n_demos must be an integer ≥ 0, got {n_demos!r}")
     if method == "tdex":
@@ -209,7 +218,8 @@ def run_baseline(method: str, task: str, out: str | os.PathLike, seed: int = 0, 
     from ..evaluation import evaluate
 
     t_eval = time.perf_counter()
-    env = TaviEnv(task, image_size=image_size, render_image="image" in cfg.modalities)
+    env = TaviEnv(task, image_size=image_size, render_image="image" in cfg.modalities, camera_shift=camera_shift,
+                  camera_seed=seed)
     try:
         res, _ = evaluate(env, policy, placements="eval", seed=seed)
     finally:
@@ -217,7 +227,7 @@ def run_baseline(method: str, task: str, out: str | os.PathLike, seed: int = 0, 
     t_eval = time.perf_counter() - t_eval
 
     results = {
-        "task": task, "method": method, "seed": seed, "quick": quick,
+        "task": task, "method": method, "seed": seed, "quick": quick, "camera_shift": camera_shift,
         "success_rate": res.success_rate, "successes": res.successes, "episodes": res.episodes,
         "per_episode": res.per_episode, "wall_s": round(time.perf_counter() - t0, 1),
         "encoder_s": round(t_enc, 1), "fit_s": round(t_fit, 1), "eval_s": round(t_eval, 1),

@@ -46,6 +46,7 @@ from ..robot import allegro
 from ..robot.tactile import TACTILE_SHAPE, read_tactile, sensor_addresses
 from ..tasks import DEFAULT_TASK, Condition, Placement, Task, make_task
 from ..tasks.base import ACTION_DIM
+from ..tasks.camera import CameraShift, parse_camera_shift
 from ..tasks.common import hand_contact_force
 from .scene import CONTROL_HZ, SUBSTEPS, CameraConfig, build_model
 
@@ -97,6 +98,11 @@ class TaviEnv(gym.Env):
         render_image: if False the ``image`` observation is all zeros (faster, for scripted evaluation).
         render_mode: ``"rgb_array"`` to make :meth:`render` return frames of ``render_size`` pixels.
         render_size: side of the frames returned by :meth:`render` (videos).
+        camera_shift: a move of the camera away from the task's pose (:class:`~tavi.tasks.camera.CameraShift` or
+            its text, e.g. ``"2cm"``; paper Table IV), set at every reset; :attr:`camera` stays the task's
+            calibration, :attr:`view_camera` is where the camera is this episode.
+        camera_seed: seeds a per-episode shift's draws: each reset's draw depends only on it, the reset's seed
+            and the requested placement (so a resumed run, or an evaluation, sees the same moves again).
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": CONTROL_HZ}
@@ -109,6 +115,8 @@ class TaviEnv(gym.Env):
         render_image: bool = True,
         render_mode: str | None = None,
         render_size: int = 256,
+        camera_shift: "CameraShift | str | None" = None,
+        camera_seed: int = 0,
     ):
         if render_mode not in (None, "rgb_array"):
             raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
@@ -123,7 +131,12 @@ class TaviEnv(gym.Env):
         size = max(image_size, render_size)
         cam: CameraConfig = dataclasses.replace(self.config.camera, width=size, height=size)
         self.camera = cam  # the camera's calibration (a real robot's env supplies its own)
+        self.camera_shift = parse_camera_shift(camera_shift or "none")
+        self.camera_seed = int(camera_seed)
+        #: Where the camera is this episode (the calibration moved by :attr:`camera_shift`).
+        self.view_camera = cam
         self.model = build_model(self.task, cam)
+        self._camera_id = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_CAMERA, "front")
         self.data = mujoco.MjData(self.model)
         self._tactile_adr = sensor_addresses(self.model)
         first = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_JOINT, allegro.JOINT_NAMES[0])
@@ -191,10 +204,23 @@ class TaviEnv(gym.Env):
         d.qpos[self._hand_qadr : self._hand_qadr + 16] = self.config.home_joints
         d.ctrl[:16] = self.config.home_joints
         self.task.place_objects(m, d, self.placement)
+        if not self.camera_shift.is_none:
+            self._move_camera(seed, requested)
         mujoco.mj_forward(m, d)
         self._target = np.concatenate([self.config.home_joints, home_arm])
         self._step = 0
         return self._observation(), self._info()
+
+    def _move_camera(self, seed: int | None, requested: Placement) -> None:
+        """Put the camera where :attr:`camera_shift` moves it for this episode."""
+        if seed is None:
+            rng = self.np_random
+        else:  # a function of the camera seed, the episode seed and the requested placement only
+            bits = np.asarray([requested.x, requested.y, requested.yaw], np.float64).view(np.uint64).tolist()
+            rng = np.random.default_rng([self.camera_seed, int(seed), *bits])
+        self.view_camera = self.camera_shift.apply(self.camera, rng)
+        self.model.cam_pos[self._camera_id] = self.view_camera.pos
+        self.model.cam_quat[self._camera_id] = self.view_camera.quat()
 
     def step(self, action):
         target = validate_action(action, self._low, self._high)

@@ -162,11 +162,13 @@ class SimRobot:
     """
 
     def __init__(self, task: str | Task, image_size: int = 84, render_image: bool = True,
-                 render_size: int = 256, home_steps: int = 10, variation: str = "full"):
+                 render_size: int = 256, home_steps: int = 10, variation: str = "full", camera_shift=None,
+                 camera_seed: int = 0):
         from .dexterous_env import TaviEnv
 
         self.env = TaviEnv(task, image_size=image_size, render_image=render_image, render_mode="rgb_array",
-                           render_size=render_size, variation=variation)
+                           render_size=render_size, variation=variation, camera_shift=camera_shift,
+                           camera_seed=camera_seed)
         self.home_steps = home_steps
         cfg = self.env.config
         home = np.concatenate([cfg.home_joints, cfg.home_arm]).astype(float)
@@ -458,7 +460,7 @@ def make_robot(spec: str, task: str | Task, image_size: int = 84, timeout: float
 
 def make_env(task: str | Task, *, variation: str = "full", image_size: int = 84, robot: str | None = None,
              reset: str = "auto", success: str = "auto", render_image: bool = True, timeout: float = 10.0,
-             operator: Operator | None = None, limits=None) -> RobotEnv:
+             operator: Operator | None = None, limits=None, camera_shift=None, camera_seed: int = 0) -> RobotEnv:
     """The env every trainer and evaluation acts in: ``task`` on a robot, through the safety layer.
 
     Args:
@@ -471,13 +473,22 @@ def make_env(task: str | Task, *, variation: str = "full", image_size: int = 84,
             that need none.
         timeout: seconds a served robot has to answer each request (past it: :class:`RobotTimeout`).
         operator, limits: see :class:`RobotEnv`.
+        camera_shift, camera_seed: the simulated camera moved away from the task's pose (:class:`TaviEnv`; paper
+            Table IV); a served robot's camera is its own, so a shift with ``robot`` is refused.
 
     A served simulation of another task, or with another image size, is refused (:class:`~tavi.io.InputError`).
     """
     task_obj = make_task(task, variation=variation) if isinstance(task, str) else task
     name = task_obj.config.name
+    from ..tasks.camera import parse_camera_shift
+
+    shift = parse_camera_shift(camera_shift or "none")
     if robot is None or robot == "sim":
-        r = SimRobot(task_obj, image_size=image_size, render_image=render_image)
+        r = SimRobot(task_obj, image_size=image_size, render_image=render_image, camera_shift=shift,
+                     camera_seed=camera_seed)
+    elif not shift.is_none:
+        raise InputError(f"--camera-shift {shift.name}: moves the simulated camera; the robot at {robot} has its own "
+                         "(move it there)")
     elif isinstance(robot, str) and robot.startswith("tcp://"):
         from .remote import RemoteRobot
 

@@ -46,7 +46,8 @@ def add_experiment_commands(sub) -> None:
     p.add_argument("--pretrained-weights", help="encoders: ImageNet ResNet-18 state_dict for the 'pretrained' row")
     p.add_argument("--learner", choices=("drqv2", "two_level"),
                    help="table1: the online methods' learner (default: two_level; the held-offset learner alone "
-                        "ignores the policy inputs, so AVI would equal TAVI)")
+                        "ignores the policy inputs, so AVI would equal TAVI); camera: TAVI's learner (default: "
+                        "tavi run's)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--json", action="store_true", help="print the summary on one line")
     p.set_defaults(func=cmd_experiment)

@@ -43,7 +43,7 @@ def run_spec(spec: RunSpec, run_dir: Path, quick: bool) -> dict:
     opts = dict(spec.options)
     train = replace(quick_train_config() if quick else TrainConfig(), task=spec.task, seed=spec.seed,
                     method=spec.method,
-                    **{k: opts[k] for k in ("episode_frames", "expert_frames", "learner") if k in opts})
+                    **{k: opts[k] for k in ("episode_frames", "expert_frames", "learner", "camera_shift") if k in opts})
     return run_main(RunConfig(train=train, out=str(run_dir), quick=quick, progress=False,
                               image_loss=opts.get("image_loss", "tavi"),
                               pretrained_weights=opts.get("pretrained_weights")))
@@ -112,7 +112,8 @@ def run_experiment(name: str, out: str | os.PathLike, tasks: tuple[str, ...] | N
         backend: ``"ray"``, or ``"local"`` (in this process, one run after another; no Ray needed).
         runner: what runs one spec (default :func:`run_spec`).
         progress: a bar of the finished runs on stderr (a terminal only).
-        options: experiment options (``pretrained_weights`` for the encoders experiment, ``learner`` for table1).
+        options: experiment options (``pretrained_weights`` for the encoders experiment, ``learner`` for table1
+            and camera).
     """
     if backend not in ("ray", "local"):
         raise ValueError(f"backend must be 'ray' or 'local', got {backend!r}")

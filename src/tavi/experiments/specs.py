@@ -62,7 +62,8 @@ class RunSpec:
         variant: the row of the experiment's table this run belongs to (for Table I the method itself).
         seed: the run's seed.
         options: settings that differ from the method's defaults, as ``(name, value)`` pairs:
-            ``image_loss`` (an image-encoder objective), ``episode_frames`` / ``expert_frames`` (``None``: all).
+            ``image_loss`` (an image-encoder objective), ``episode_frames`` / ``expert_frames`` (``None``: all),
+            ``learner``, ``camera_shift`` (a :data:`tavi.tasks.camera.CAMERA_SHIFTS` name).
     """
 
     experiment: str
@@ -109,6 +110,16 @@ def _frames(tasks, seeds, **_) -> list[RunSpec]:
                             ("all_frames", (("episode_frames", None), ("expert_frames", None))))]
 
 
+def _camera(tasks, seeds, learner: str | None = None, **_) -> list[RunSpec]:
+    """TAVI with the camera moved (:data:`tavi.tasks.camera.CAMERA_SHIFTS`; the demos stay from the calibrated
+    view), one row per shift; ``learner``: the online learner (default: ``tavi run``'s)."""
+    from ..tasks.camera import CAMERA_SHIFTS
+
+    extra = (("learner", learner),) if learner else ()
+    return [RunSpec("camera", t, "tavi", v, s, (("camera_shift", v),) + extra)
+            for t in tasks for v in CAMERA_SHIFTS for s in seeds]
+
+
 def _needs(task: str):
     def make(tasks, seeds, **_):
         raise LookupError(f"needs the {task} task, which this simulation does not have yet")
@@ -132,8 +143,7 @@ EXPERIMENTS: dict[str, Experiment] = {e.name: e for e in (
     Experiment("frames", "Table III: frames in the OT reward",
                ("bowl_unstacking", "peg_insertion", "sponge_flipping", "mint_opening", "plier_picking",
                 "eraser_turning"), _frames),
-    Experiment("camera", "Table IV: camera views (bowl unstacking)", ("bowl_unstacking",),
-               _needs("bowl_unstacking")),
+    Experiment("camera", "Table IV: camera views (bowl unstacking)", ("bowl_unstacking",), _camera),
     Experiment("objects", "§IV-F: new objects (peg insertion, bowl unstacking)", ("peg_insertion", "bowl_unstacking"),
                _needs("object variants (--object)")),
 )}

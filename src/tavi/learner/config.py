@@ -57,6 +57,10 @@ class TrainConfig:
             finger offset per episode from the pads) or ``held_touch`` (held offset on the arm, touch offset on the
             fingers).
         variation: the task's variation regime, ``full`` or ``physics`` (hidden physics only).
+        camera_shift: the camera moved for training and evaluation, not for the recorded demonstrations (paper
+            Table IV): ``none``, ``2cm``, ``2-10cm`` (drawn per episode), ``12cm+rotation``, or
+            ``RIGHT,UP,FORWARD[,YAW]`` (m in the camera's frame, deg) — :func:`tavi.tasks.camera.parse_camera_shift`.
+            The simulation's only (refused with ``robot``).
         image_encoder, tactile_encoder: encoder files (relative paths: to the run directory once saved).
         policy_inputs: blocks of the policy input (None: the method's), a subset of image, tactile, proprio, base,
             start.
@@ -89,6 +93,7 @@ class TrainConfig:
     method: Literal["tavi", "avi", "tactile_only", "image_tactile_reward", "tdex", "bet"] = "tavi"
     learner: Literal["drqv2", "held_offset", "two_level", "touch_offset", "held_touch"] = "held_offset"
     variation: Literal["full", "physics"] = "full"
+    camera_shift: str = "none"
     image_encoder: str | None = None
     tactile_encoder: str | None = None
     policy_inputs: tuple[str, ...] | None = None
@@ -121,6 +126,11 @@ class TrainConfig:
             raise ValueError(f"learner must be one of {LEARNER_NAMES}, got {self.learner!r}")
         if self.variation not in VARIATIONS:
             raise ValueError(f"variation must be one of {VARIATIONS}, got {self.variation!r}")
+        from ..tasks.camera import parse_camera_shift
+
+        if not parse_camera_shift(self.camera_shift).is_none and self.robot is not None:
+            raise ValueError(f"camera_shift {self.camera_shift}: moves the simulated camera; the robot at "
+                             f"{self.robot} has its own (give no robot, or move that camera)")
         if self.policy_inputs is not None:
             self.policy_inputs = tuple(self.policy_inputs)
         inputs, allowed = self.inputs, POLICY_INPUTS + OPTIONAL_INPUTS

@@ -36,6 +36,7 @@ class TrainedPolicy:
         self.name = f"tavi:{run_dir.name}"
         self.task, self.image_size = state["task"], int(state["image_size"])
         self.method, self.learner, self.variation = state["method"], state["learner"], state["variation"]
+        self.camera_shift = state.get("camera_shift", "none")  # policies saved before the option: none
         encs = []
         for key in ("image_encoder", "tactile_encoder"):
             p = state[key]

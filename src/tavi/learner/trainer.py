@@ -153,7 +153,7 @@ class TaviTrainer:
         # statistics all come from it.
         demo = self._expert_demo()
         self.env = make_env(self.task, image_size=c.image_size, robot=c.robot, reset=c.reset, success=c.success,
-                            timeout=c.robot_timeout)
+                            timeout=c.robot_timeout, camera_shift=c.camera_shift, camera_seed=c.seed)
         self.low, self.high = _action_bounds()
         self.mask = offset_mask(c, self.task)
         self.scale = self.task.config.offset_scale.astype(np.float64)
@@ -334,7 +334,7 @@ class TaviTrainer:
         """What :func:`tavi.learner.policy.load_policy` needs to act: no env, no buffer, no optimiser."""
         c = self.config
         return {"format": POLICY_FORMAT, "version": POLICY_VERSION, "task": c.task, "image_size": c.image_size,
-                "variation": c.variation, "method": c.method, "learner": c.learner,
+                "variation": c.variation, "camera_shift": c.camera_shift, "method": c.method, "learner": c.learner,
                 "policy_inputs": list(c.inputs), "image_encoder": c.image_encoder,
                 "tactile_encoder": c.tactile_encoder, "features": self.features.state_dict(),
                 "demo_actions": torch.as_tensor(self.demo_actions), "arm_weight": torch.as_tensor(self.arm_weight),
