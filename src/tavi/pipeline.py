@@ -127,6 +127,7 @@ def run_main(config: RunConfig) -> dict:
         log.info("recorded %s demonstrations into %s: expert %d steps, success=%s", task, demo_path, rec["steps"],
                  rec["success"])
         demos = load_training_demos(demo_path, req)
+    t_demo = time.perf_counter() - t0
 
     # 2. the image encoder (TAVI loss) on the demonstrations' frames
     enc = train_command(task, "image", config.image_loss, out=out / "encoders" / f"image_{config.image_loss}.pt",
@@ -138,6 +139,7 @@ def run_main(config: RunConfig) -> dict:
     cfg = replace(cfg, image_encoder=str(enc["path"]), demo=str(demo_path))
     trainer = train_tavi(cfg, out / "train", progress=config.progress)
     t_train = time.perf_counter() - t0 - t_enc
+    t_eval = time.perf_counter()
 
     # 4. evaluation at the 10 evaluation conditions: the trained policy against its open-loop base policy
     policy = load_policy(out / "train")
@@ -153,7 +155,7 @@ def run_main(config: RunConfig) -> dict:
     for e in (eval_env, fast):
         e.close()
 
-    wall = time.perf_counter() - t0
+    wall, t_eval = time.perf_counter() - t0, time.perf_counter() - t_eval
     results = {
         "task": task, "method": cfg.method, "learner": cfg.learner, "variation": cfg.variation,
         "camera_shift": cfg.camera_shift,
@@ -165,8 +167,9 @@ def run_main(config: RunConfig) -> dict:
         "demo": os.path.relpath(demo_path, out) if demo_path.resolve().is_relative_to(out.resolve())
         else str(demo_path.resolve()),
         "demos": len(demos), "demo_steps": len(base),
-        "encoder": os.path.relpath(enc["path"], out), "wall_s": round(wall, 1), "encoder_s": round(t_enc, 1),
-        "train_s": round(t_train, 1), "train_config": trainer.config.to_dict(),
+        "encoder": os.path.relpath(enc["path"], out), "wall_s": round(wall, 1), "demo_s": round(t_demo, 1),
+        "encoder_s": round(t_enc - t_demo, 1), "train_s": round(t_train, 1), "eval_s": round(t_eval, 1),
+        "train_config": trainer.config.to_dict(),
         "per_episode": {"tavi": tavi_res.per_episode, "openloop": base_res.per_episode},
         "image_loss": config.image_loss,
     }

@@ -118,7 +118,8 @@ def run_baseline(method: str, task: str, out: str | os.PathLike, seed: int = 0, 
 
     Writes into ``out``: ``encoders/`` (the encoders trained, the demo cache), ``policy/`` (the fitted baseline,
     loadable with ``TDexPolicy.load`` / ``BeTPolicy.load``) and ``results.json`` (task, method, seed,
-    success_rate, successes, episodes, per_episode, wall_s, and the settings and timings).
+    success_rate, successes, episodes, per_episode, wall_s, and the settings and timings: demo_s, encoder_s, fit_s,
+        eval_s).
 
     Returns:
         the contents of ``results.json``.
@@ -168,10 +169,12 @@ def run_baseline(method: str, task: str, out: str | os.PathLike, seed: int = 0, 
     n_extra = QUICK["demos"] if quick else n_demos
 
     # ---- 1. the demonstrations
+    t_demo = time.perf_counter()
     if demos is None:
         from ..encoders.cli import load_or_collect_demos
 
         demos = load_or_collect_demos(task, n_extra, seed, root / task / "cache", progress)
+    t_demo = time.perf_counter() - t_demo
     image_size = int(demos[0].image.shape[1])
 
     # ---- 2. the encoders (the image encoder as `tavi run` trains it)
@@ -230,7 +233,7 @@ def run_baseline(method: str, task: str, out: str | os.PathLike, seed: int = 0, 
         "task": task, "method": method, "seed": seed, "quick": quick, "camera_shift": camera_shift,
         "success_rate": res.success_rate, "successes": res.successes, "episodes": res.episodes,
         "per_episode": res.per_episode, "wall_s": round(time.perf_counter() - t0, 1),
-        "encoder_s": round(t_enc, 1), "fit_s": round(t_fit, 1), "eval_s": round(t_eval, 1),
+        "demo_s": round(t_demo, 1), "encoder_s": round(t_enc, 1), "fit_s": round(t_fit, 1), "eval_s": round(t_eval, 1),
         "demos": len(demos), "demo_frames": int(sum(len(d) for d in demos)),
         "demo_successes": int(sum(bool(d.success) for d in demos)),
         "image_encoder": None if image_encoder is None else str(image_encoder),
