@@ -32,7 +32,9 @@ def test_one_run_per_method_split_into_stages_and_resumed(monkeypatch, tmp_path)
     assert rows["tavi"]["train_s"] == 3.5 and rows["tavi"]["other_s"] == 0.5
     assert res["total_s"] == 60.0 and all(r["measured_now"] for r in rows.values())
     assert (tmp_path / "c" / "method_cost.md").read_text().startswith("| method (peg_insertion, --quick)")
-    assert "| bet | 10 | 1 | 2 | 4 | 3 | 0 | 1/10 |" in table(res)
+    assert "| bet | 10 | 1 | 2 | 4 | 3 | 0 |" in table(res) and "| 1/10 |" in table(res)
+    assert all(r["cpu_s"] is not None and r["cpu_s"] >= 0 for r in res["rows"])
+    assert json.loads((tmp_path / "c" / "tavi" / "cost.json").read_text())["cpu_s"] >= 0
     # again: every run is finished, so nothing runs; a run cut off mid-way runs again
     (tmp_path / "c" / "bet" / "results.json").unlink()
     calls.clear()

@@ -8,7 +8,9 @@ online methods with the table's learner, ``tdex``/``bet`` offline), one after an
 ``DIR/METHOD``; a method whose ``results.json`` is already there is read, not run again (so a killed benchmark
 resumes). From each run's ``results.json``: ``demo_s`` (recording the demos), ``encoder_s`` (the image encoder),
 ``train_s`` (online training; ``fit_s`` for the offline baselines), ``eval_s`` (the evaluation at the 10
-conditions, and for the online methods also the open-loop base's), ``wall_s``. It writes ``DIR/method_cost.json``
+conditions, and for the online methods also the open-loop base's), ``wall_s``; and the run's CPU seconds (all
+threads of this process, ``DIR/METHOD/cost.json``), a figure that depends much less on other jobs sharing the cores
+than the wall times do. It writes ``DIR/method_cost.json``
 and ``DIR/method_cost.md`` (the table) and prints the table, the machine's load average before and after, and
 the sum over the methods: one seed of Table I on one task run one after another.
 """
@@ -26,6 +28,8 @@ from pathlib import Path
 from tavi.io import atomic_file
 
 STAGES = ("demo_s", "encoder_s", "train_s", "eval_s")
+#: Beside each run's results.json: the CPU seconds of the run (all threads of this process) and the load after it.
+COST = "cost.json"
 
 
 def _row(method: str, res: dict, measured: bool) -> dict:
@@ -66,10 +70,17 @@ def method_cost(task: str, out: str | os.PathLike, quick: bool = False, methods:
                                      "another --out")
                 shutil.rmtree(run_dir)
             run_dir.mkdir(parents=True)
-            t = time.perf_counter()
+            t, cpu = time.perf_counter(), time.process_time()
             run_spec(spec, run_dir, quick)
-            print(f"{m}: {time.perf_counter() - t:.0f} s (load {os.getloadavg()[0]:.1f})", file=sys.stderr)
-        rows.append(_row(m, json.loads((run_dir / RESULTS).read_text()), measured))
+            cost = {"cpu_s": round(time.process_time() - cpu, 1), "load_after": round(os.getloadavg()[0], 2)}
+            with atomic_file(run_dir / COST) as tmp:
+                tmp.write_text(json.dumps(cost) + "\n")
+            print(f"{m}: {time.perf_counter() - t:.0f} s, {cost['cpu_s']:.0f} CPU s (load {cost['load_after']})",
+                  file=sys.stderr)
+        row = _row(m, json.loads((run_dir / RESULTS).read_text()), measured)
+        cost_file = run_dir / COST
+        row.update(json.loads(cost_file.read_text()) if cost_file.is_file() else {"cpu_s": None, "load_after": None})
+        rows.append(row)
     total = round(sum(r["wall_s"] for r in rows), 1)
     res = {"task": task, "quick": quick, "seed": seed, "rows": rows, "total_s": total,
            "load_before": [round(v, 2) for v in load0], "load_after": [round(v, 2) for v in os.getloadavg()],
@@ -88,11 +99,17 @@ def table(res: dict) -> str:
     def f(v):
         return "—" if v is None else f"{v:.0f}"
     lines = [f"| method ({res['task']}{', --quick' if res['quick'] else ''}) | total (s) | demos (s) | encoder (s) | "
-             "training / fit (s) | evaluation (s) | other (s) | successes |", "|---|---|---|---|---|---|---|---|"]
+             "training / fit (s) | evaluation (s) | other (s) | CPU (s) | load after | successes |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
     for r in res["rows"]:
+        load = "—" if r.get("load_after") is None else f"{r['load_after']:.1f}"
         lines.append(f"| {r['method']} | {f(r['wall_s'])} | {f(r['demo_s'])} | {f(r['encoder_s'])} | "
-                     f"{f(r['train_s'])} | {f(r['eval_s'])} | {f(r['other_s'])} | {r['successes']}/{r['episodes']} |")
-    lines.append(f"| **all {len(res['rows'])}, one after another** | **{f(res['total_s'])}** | | | | | | |")
+                     f"{f(r['train_s'])} | {f(r['eval_s'])} | {f(r['other_s'])} | {f(r.get('cpu_s'))} | {load} | "
+                     f"{r['successes']}/{r['episodes']} |")
+    cpu = [r.get("cpu_s") for r in res["rows"]]
+    total_cpu = f(sum(cpu)) if all(c is not None for c in cpu) else "—"
+    lines.append(f"| **all {len(res['rows'])}, one after another** | **{f(res['total_s'])}** | | | | | | "
+                 f"**{total_cpu}** | | |")
     return "\n".join(lines)
 
 
