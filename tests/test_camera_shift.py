@@ -185,3 +185,20 @@ def test_an_experiment_run_passes_the_shift_to_tavi_run(monkeypatch, tmp_path):
     spec = [s for s in grid("camera", seeds=1)[0] if s.variant == "2-10cm"][0]
     run_spec(spec, tmp_path, quick=True)
     assert seen["cfg"].train.camera_shift == "2-10cm" and seen["cfg"].train.task == TASK
+
+
+def test_the_camera_experiment_writes_its_table_beside_the_papers(tmp_path):
+    from tavi.experiments import run_experiment
+
+    def runner(spec, run_dir, quick):  # no simulation: success falls with the shift
+        n = {"none": 8, "2cm": 5, "2-10cm": 3, "12cm+rotation": 1}[spec.variant]
+        res = {"task": spec.task, "method": spec.method, "seed": spec.seed, "success_rate": n / 10, "successes": n,
+               "episodes": 10, "wall_s": 0.0, "quick": quick, "camera_shift": spec.option("camera_shift")}
+        (run_dir / "results.json").write_text(json.dumps(res))
+        return res
+
+    res = run_experiment("camera", tmp_path / "cam", seeds=1, backend="local", runner=runner, progress=False)
+    assert not res.failed and len(res.ran) == len(CAMERA_SHIFTS)
+    table = (tmp_path / "cam" / "table.md").read_text()
+    for shift, mine, paper in (("none", 8, 9), ("2cm", 5, 6), ("2-10cm", 3, 2), ("12cm+rotation", 1, 1)):
+        assert f"| {shift} | {mine}" in table and f"paper {paper}" in table, (shift, table)
