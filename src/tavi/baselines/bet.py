@@ -46,7 +46,7 @@ class BeTConfig:
         window: observation window length in steps (the reference's sequence length: 3).
         offset_weight: weight of the offset MSE (standardised action units) against the focal loss.
         steps, batch_size, lr, weight_decay: AdamW training of the transformer (batch = windows; the held-out
-            loss is flat from about 500 steps on: docs/baselines.md, ``python -m tavi.bench.bet_curve``).
+            loss levels off by 500-1000 steps: docs/baselines.md, ``python -m tavi.bench.bet_curve``).
         temperature: softmax temperature of bin sampling at act time.
         threads: torch CPU threads while training (None: torch's default).
     """
@@ -59,7 +59,7 @@ class BeTConfig:
     dropout: float = 0.1
     focal_gamma: float = 2.0
     offset_weight: float = 10.0
-    steps: int = 800
+    steps: int = 1000
     batch_size: int = 64
     lr: float = 3e-4
     weight_decay: float = 0.1
