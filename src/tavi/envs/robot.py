@@ -27,6 +27,7 @@ from ..robot import allegro
 from ..robot.tactile import TACTILE_SHAPE
 from ..tasks import Condition, Physics, Placement, Task, make_task
 from ..tasks.base import ACTION_DIM
+from ..tasks.camera import parse_camera_shift
 from .scene import CONTROL_HZ, CameraConfig
 
 logger = logging.getLogger(__name__)
@@ -480,8 +481,6 @@ def make_env(task: str | Task, *, variation: str = "full", image_size: int = 84,
     """
     task_obj = make_task(task, variation=variation) if isinstance(task, str) else task
     name = task_obj.config.name
-    from ..tasks.camera import parse_camera_shift
-
     shift = parse_camera_shift(camera_shift or "none")
     if robot is None or robot == "sim":
         r = SimRobot(task_obj, image_size=image_size, render_image=render_image, camera_shift=shift,
