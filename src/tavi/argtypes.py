@@ -81,5 +81,5 @@ positive = float_above(0.0)
 #: Thresholds and weights that may be zero.
 nonnegative = float_at_least(0.0)
 
-__all__ = ["camera_pixels", "camera_shift", "count", "count0", "float_above", "float_at_least", "float_in", "int_at_least",
-           "int_in", "nonnegative", "pixels", "positive", "seed"]
+__all__ = ["camera_pixels", "camera_shift", "count", "count0", "float_above", "float_at_least", "float_in",
+           "int_at_least", "int_in", "nonnegative", "pixels", "positive", "seed"]
