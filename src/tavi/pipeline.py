@@ -129,6 +129,7 @@ def run_main(config: RunConfig) -> dict:
         log.info("recorded %s demonstrations (original object) into %s: expert %d steps, success=%s", task,
                  demo_path, rec["steps"], rec["success"])
         demos = load_training_demos(demo_path, req)
+    t_demo = time.perf_counter() - t0
 
     # 2. the image encoder (TAVI loss) on the demonstrations' frames
     enc = train_command(task, "image", config.image_loss, out=out / "encoders" / f"image_{config.image_loss}.pt",
@@ -140,10 +141,12 @@ def run_main(config: RunConfig) -> dict:
     cfg = replace(cfg, image_encoder=str(enc["path"]), demo=str(demo_path))
     trainer = train_tavi(cfg, out / "train", progress=config.progress)
     t_train = time.perf_counter() - t0 - t_enc
+    t_eval = time.perf_counter()
 
     # 4. evaluation at the 10 evaluation conditions: the trained policy against its open-loop base policy
     policy = load_policy(out / "train")
-    robot = {"robot": cfg.robot, "reset": cfg.reset, "success": cfg.success, "timeout": cfg.robot_timeout}
+    robot = {"robot": cfg.robot, "reset": cfg.reset, "success": cfg.success, "timeout": cfg.robot_timeout,
+             "camera_shift": cfg.camera_shift, "camera_seed": seed}
     eval_env = make_env(trainer.task, image_size=cfg.image_size, **robot)
     tavi_res, eps = evaluate(eval_env, policy, placements="eval", seed=seed, video_episodes=2, final_frames=True)
     videos = [str(write_video(ep.frames, out / "eval" / f"tavi_{i:02d}.mp4")) for i, ep in enumerate(eps[:2])]
@@ -154,9 +157,10 @@ def run_main(config: RunConfig) -> dict:
     for e in (eval_env, fast):
         e.close()
 
-    wall = time.perf_counter() - t0
+    wall, t_eval = time.perf_counter() - t0, time.perf_counter() - t_eval
     results = {
         "task": task, "object": cfg.object, "method": cfg.method, "learner": cfg.learner, "variation": cfg.variation,
+        "camera_shift": cfg.camera_shift,
         "policy_inputs": list(cfg.inputs), "reward_features": cfg.reward, "seed": seed, "quick": config.quick,
         "success_rate": tavi_res.success_rate, "base_success_rate": base_res.success_rate,
         "successes": tavi_res.successes, "base_successes": base_res.successes, "episodes": tavi_res.episodes,
@@ -165,8 +169,9 @@ def run_main(config: RunConfig) -> dict:
         "demo": os.path.relpath(demo_path, out) if demo_path.resolve().is_relative_to(out.resolve())
         else str(demo_path.resolve()),
         "demos": len(demos), "demo_steps": len(base),
-        "encoder": os.path.relpath(enc["path"], out), "wall_s": round(wall, 1), "encoder_s": round(t_enc, 1),
-        "train_s": round(t_train, 1), "train_config": trainer.config.to_dict(),
+        "encoder": os.path.relpath(enc["path"], out), "wall_s": round(wall, 1), "demo_s": round(t_demo, 1),
+        "encoder_s": round(t_enc - t_demo, 1), "train_s": round(t_train, 1), "eval_s": round(t_eval, 1),
+        "train_config": trainer.config.to_dict(),
         "per_episode": {"tavi": tavi_res.per_episode, "openloop": base_res.per_episode},
         "image_loss": config.image_loss,
     }
@@ -201,7 +206,7 @@ def _run_offline(config: RunConfig) -> dict:
 
         demos = load_training_demos(cfg.demo, DemoRequirements.of_task(make_task(cfg.task), cfg.image_size))
     return run_baseline(cfg.method, cfg.task, config.out, seed=cfg.seed, quick=config.quick, demos=demos,
-                        overwrite=config.overwrite, progress=config.progress)
+                        overwrite=config.overwrite, progress=config.progress, camera_shift=cfg.camera_shift)
 
 
 def demo_actions(task: str, seed: int = 0) -> np.ndarray:

@@ -37,6 +37,7 @@ class TrainedPolicy:
         self.task, self.image_size = state["task"], int(state["image_size"])
         self.method, self.learner, self.variation = state["method"], state["learner"], state["variation"]
         self.object = state.get("object", ORIGINAL_OBJECT)  # policies saved before objects existed: the original
+        self.camera_shift = state.get("camera_shift", "none")  # policies saved before the option: none
         encs = []
         for key in ("image_encoder", "tactile_encoder"):
             p = state[key]
