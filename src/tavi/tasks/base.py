@@ -429,6 +429,24 @@ class ExpertPlan:
     times: np.ndarray
     actions: np.ndarray
 
+    @classmethod
+    def from_keyframes(cls, keys, home_arm, grasp_point, yaw: float = 0.0) -> "ExpertPlan":
+        """A plan from keyframes ``(time s, hand joints (16,), target (x, y, z) m or None[, roll rad[, grasp
+        point]])``: the wrist pose puts the palm's grasp point (3,) (the keyframe's, else ``grasp_point``) at the
+        target, palm down, turned by ``yaw`` and rolled by the keyframe's roll (default 0;
+        :func:`~.geometry.wrist_pose_for_grasp`); with no target it is ``home_arm`` (7,)."""
+        from .geometry import wrist_pose_for_grasp
+
+        home = np.asarray(home_arm, dtype=float)
+        times = np.array([k[0] for k in keys], dtype=float)
+        rows = []
+        for _, joints, target, *rest in keys:
+            roll = rest[0] if rest else 0.0
+            point = rest[1] if len(rest) > 1 else grasp_point
+            rows.append(np.concatenate([joints, home if target is None
+                                        else wrist_pose_for_grasp(target, point, yaw, roll)]))
+        return cls(times, np.array(rows))
+
     def action(self, t: float) -> np.ndarray:
         times, acts = self.times, self.actions
         if t <= times[0]:

@@ -211,7 +211,6 @@ class BowlUnstacking(Task):
         t = (g[0] + PLACE_SHIFT[0], g[1] + PLACE_SHIFT[1])
         grasp_z = GRASP_HEIGHT + dz
         place_z = grasp_z - STACK_OFFSET + 0.003
-        home = np.asarray(self.config.home_arm)
         keys = [
             (0.0, OPEN, None),
             (0.8, OPEN, (*g, grasp_z + 0.10)),
@@ -225,11 +224,7 @@ class BowlUnstacking(Task):
             (7.8, OPEN, (*t, place_z)),
             (8.6, OPEN, (*t, RETRACT_HEIGHT)),
         ]
-        times = np.array([k[0] for k in keys])
-        actions = np.array(
-            [np.concatenate([j, home if c is None else wrist_pose_for_grasp(c, GRASP_POINT)]) for _, j, c in keys]
-        )
-        return ExpertPlan(times, actions)
+        return ExpertPlan.from_keyframes(keys, self.config.home_arm, GRASP_POINT)
 
 
 #: The least squeeze (rad) that lifts the top bowl, s = a + b · (m g + cling) / μ (a fit to the calibration grid

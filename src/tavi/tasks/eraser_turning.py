@@ -126,40 +126,31 @@ class EraserTurning(Task):
         # ... and where the thumb waits, a few mm clear, for the index finger to push the object onto it.
         wait = (placement.x - THUMB_GAP * np.cos(yaw), placement.y - THUMB_GAP * np.sin(yaw))
         pinched = pinched_pose(squeeze)
-        home = np.asarray(self.config.home_arm)
         # The push runs across the eraser's thickness axis once it stands: world +y turned by the yaw.
         across = np.array([-np.sin(yaw), np.cos(yaw)])
         p0 = np.asarray(c) + PUSH_FROM * across
         p1 = np.asarray(c) + PUSH_TO * across
-        g = GRASP_POINT
         keys = [
-            (0.0, OPEN, None, g, 0.0),
-            (0.8, OPEN, (*c, GRASP_HEIGHT + 0.12), g, 0.0),
-            (1.3, BACKSTOP, (*back, GRASP_HEIGHT + 0.12), g, 0.0),
-            (2.2, BACKSTOP, (*back, GRASP_HEIGHT), g, 0.0),  # the thumb comes down clear of the eraser's end
-            (2.6, BACKSTOP, (*wait, GRASP_HEIGHT), g, 0.0),
-            (3.3, pinched, (*wait, GRASP_HEIGHT), g, 0.0),
-            (3.6, pinched, (*c, GRASP_HEIGHT), g, 0.0),
-            (4.4, pinched, (*c, LIFT_HEIGHT), g, 0.0),
-            (5.3, pinched, (*c, LIFT_HEIGHT), g, ROLL),
-            (6.0, pinched, (*c, PLACE_HEIGHT), g, PLACE_ROLL),
-            (6.5, OPEN, (*c, PLACE_HEIGHT), g, PLACE_ROLL),
-            (6.9, OPEN, (*c, PLACE_HEIGHT + 0.06), g, PLACE_ROLL),
-            (7.6, PUSH, (*p0, PUSH_HEIGHT + 0.06), MIDDLE_TIP, 0.0),
-            (8.1, PUSH, (*p0, PUSH_HEIGHT), MIDDLE_TIP, 0.0),
-            (8.9, PUSH, (*p1, PUSH_HEIGHT), MIDDLE_TIP, 0.0),
-            (9.2, PUSH, (*p1, PUSH_HEIGHT + 0.06), MIDDLE_TIP, 0.0),
+            (0.0, OPEN, None, 0.0),
+            (0.8, OPEN, (*c, GRASP_HEIGHT + 0.12), 0.0),
+            (1.3, BACKSTOP, (*back, GRASP_HEIGHT + 0.12), 0.0),
+            (2.2, BACKSTOP, (*back, GRASP_HEIGHT), 0.0),  # the thumb comes down clear of the eraser's end
+            (2.6, BACKSTOP, (*wait, GRASP_HEIGHT), 0.0),
+            (3.3, pinched, (*wait, GRASP_HEIGHT), 0.0),
+            (3.6, pinched, (*c, GRASP_HEIGHT), 0.0),
+            (4.4, pinched, (*c, LIFT_HEIGHT), 0.0),
+            (5.3, pinched, (*c, LIFT_HEIGHT), ROLL),
+            (6.0, pinched, (*c, PLACE_HEIGHT), PLACE_ROLL),
+            (6.5, OPEN, (*c, PLACE_HEIGHT), PLACE_ROLL),
+            (6.9, OPEN, (*c, PLACE_HEIGHT + 0.06), PLACE_ROLL),
+            (7.6, PUSH, (*p0, PUSH_HEIGHT + 0.06), 0.0, MIDDLE_TIP),
+            (8.1, PUSH, (*p0, PUSH_HEIGHT), 0.0, MIDDLE_TIP),
+            (8.9, PUSH, (*p1, PUSH_HEIGHT), 0.0, MIDDLE_TIP),
+            (9.2, PUSH, (*p1, PUSH_HEIGHT + 0.06), 0.0, MIDDLE_TIP),
             # The hand leaves the view: the last frames show the eraser.
-            (9.9, OPEN, (*p1, RETRACT_HEIGHT), MIDDLE_TIP, 0.0),
+            (9.9, OPEN, (*p1, RETRACT_HEIGHT), 0.0, MIDDLE_TIP),
         ]
-        times = np.array([k[0] for k in keys])
-        actions = np.array(
-            [
-                np.concatenate([j, home if p is None else wrist_pose_for_grasp(p, gp, yaw, roll)])
-                for _, j, p, gp, roll in keys
-            ]
-        )
-        return ExpertPlan(times, actions)
+        return ExpertPlan.from_keyframes(keys, self.config.home_arm, GRASP_POINT, yaw)
 
 
 #: The least squeeze (rad) that holds an eraser, s = a + b · m g / μ (a fit to the expert's plan; docs/tasks.md),

@@ -105,7 +105,6 @@ class MintOpening(Task):
         lifted, lifted2 = held.copy(), held.copy()
         lifted[12:16], lifted2[12:16] = _THUMB_LIFT, _THUMB_LIFT2
         g = (placement.x + THUMB_X, placement.y)
-        home = np.asarray(self.config.home_arm)
         keys = [
             (0.0, OPEN, None),
             (0.8, OPEN, (*g, GRASP_HEIGHT + 0.10)),
@@ -119,11 +118,7 @@ class MintOpening(Task):
             (8.0, RELEASE, (g[0] + 0.03, g[1], GRASP_HEIGHT + 0.08)),
             (8.8, RELEASE, (g[0] + 0.03, g[1], RETRACT_HEIGHT)),
         ]
-        times = np.array([k[0] for k in keys])
-        actions = np.array(
-            [np.concatenate([j, home if c is None else wrist_pose_for_grasp(c, GRASP_POINT)]) for _, j, c in keys]
-        )
-        return ExpertPlan(times, actions)
+        return ExpertPlan.from_keyframes(keys, self.config.home_arm, GRASP_POINT)
 
 
 # ---------------------------------------------------------------------------------------------- the expert

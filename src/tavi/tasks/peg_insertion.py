@@ -169,7 +169,6 @@ class PegInsertion(Task):
         release = RELEASE_HEIGHT + self.peg.release_raise
         p = (placement.x, placement.y)
         cup = CUP_POS
-        home = np.asarray(self.config.home_arm)
         keys = [
             (0.0, OPEN, None),
             (0.8, OPEN, (*p, GRASP_HEIGHT + 0.12)),
@@ -185,11 +184,7 @@ class PegInsertion(Task):
             (8.6, OPEN, (*cup, release + 0.05)),
             (9.2, OPEN, (*cup, RETRACT_HEIGHT)),  # hand out of the camera's view: the last frames show the result
         ]
-        times = np.array([k[0] for k in keys])
-        actions = np.array(
-            [np.concatenate([j, home if c is None else wrist_pose_for_grasp(c, GRASP_POINT)]) for _, j, c in keys]
-        )
-        return ExpertPlan(times, actions)
+        return ExpertPlan.from_keyframes(keys, self.config.home_arm, GRASP_POINT)
 
 
 #: The least carrying squeeze (rad) that holds a peg, s = a + b · m g / μ (a fit to the calibration grid of the

@@ -196,7 +196,6 @@ class PlierPicking(Task):
         # ... and where the thumb waits, a few mm clear, for the index finger to push the object onto it.
         wait = (placement.x - THUMB_GAP * np.cos(yaw), placement.y - THUMB_GAP * np.sin(yaw))
         pinched = pinched_pose(squeeze)
-        home = np.asarray(self.config.home_arm)
         place = 2 * TRAY_HALF[2] + GRASP_HEIGHT + 0.003  # the grasp height over the tray's top
         keys = [
             (0.0, OPEN, None),
@@ -217,11 +216,7 @@ class PlierPicking(Task):
             (8.0, OPEN, (*TRAY_POS, place + 0.05)),
             (8.8, OPEN, (*TRAY_POS, RETRACT_HEIGHT)),  # the hand leaves the view: the last frames show the pliers
         ]
-        times = np.array([k[0] for k in keys])
-        actions = np.array(
-            [np.concatenate([j, home if p is None else wrist_pose_for_grasp(p, GRASP_POINT, yaw)]) for _, j, p in keys]
-        )
-        return ExpertPlan(times, actions)
+        return ExpertPlan.from_keyframes(keys, self.config.home_arm, GRASP_POINT, yaw)
 
 
 def _smoothstep(u: float) -> float:

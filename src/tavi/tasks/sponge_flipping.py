@@ -152,7 +152,6 @@ class SpongeFlipping(Task):
     def _plan(self, placement: Placement, squeeze: float) -> ExpertPlan:
         c = (placement.x, placement.y)
         yaw = placement.yaw
-        home = np.asarray(self.config.home_arm)
         pinched = pinched_pose(squeeze)
         c = (c[0] - THUMB_GAP * np.cos(yaw), c[1] - THUMB_GAP * np.sin(yaw))  # where the hand pinches
         keys = [
@@ -171,14 +170,7 @@ class SpongeFlipping(Task):
             (8.2, BACKSTOP, (*c, PLACE_HEIGHT + 0.05), ROLL),
             (8.8, OPEN, (*c, RETRACT_HEIGHT), ROLL),  # hand out of the camera's view: the last frames show the sponge
         ]
-        times = np.array([k[0] for k in keys])
-        actions = np.array(
-            [
-                np.concatenate([j, home if p is None else wrist_pose_for_grasp(p, GRASP_POINT, yaw, roll)])
-                for _, j, p, roll in keys
-            ]
-        )
-        return ExpertPlan(times, actions)
+        return ExpertPlan.from_keyframes(keys, self.config.home_arm, GRASP_POINT, yaw)
 
 
 NOMINAL = Placement(0.06, 0.0, 0.0)
