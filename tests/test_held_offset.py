@@ -200,6 +200,13 @@ def test_camera_backprojection():
         cam.backproject(0.5, 0.5, height=1.0)
 
 
+def test_camera_projection_inverts_the_backprojection():
+    cam = CameraConfig(width=96, height=72)  # not square: the aspect ratio enters both ways
+    for u, v, h in ((0.1, 0.9, 0.0), (0.5, 0.5, 0.02), (0.93, 0.2, 0.05)):
+        np.testing.assert_allclose(cam.project((*cam.backproject(u, v, h), h)), (u, v), atol=1e-9)
+    assert cam.project(np.asarray(cam.pos) - np.asarray(cam.axes()[2])) is None  # behind the camera
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("kernel", ["shift", "relative"])
 def test_table_change_context_starts_at_the_identity_shift(kernel):

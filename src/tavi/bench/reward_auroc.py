@@ -140,15 +140,8 @@ class _TrackLift:
 def in_view(camera, xyz) -> bool:
     """Whether the world point ``xyz`` (m) projects inside the image of ``camera``
     (:class:`tavi.tasks.camera.CameraConfig`) and lies in front of it."""
-    right, up, fwd = camera.axes()
-    d = np.asarray(xyz, float) - np.asarray(camera.pos, float)
-    depth = float(d @ fwd)
-    if depth <= 0:
-        return False
-    f = 1.0 / np.tan(np.radians(camera.fovy) / 2)
-    u = (d @ right) / depth * f * camera.height / camera.width
-    v = (d @ up) / depth * f
-    return bool(abs(u) <= 1 and abs(v) <= 1)
+    uv = camera.project(xyz)
+    return uv is not None and all(0.0 <= c <= 1.0 for c in uv)
 
 
 def outcome_of(success: bool, broken: bool, lift: float) -> str:

@@ -40,6 +40,19 @@ class CameraConfig:
             raise ValueError(f"image point ({u:.3f}, {v:.3f}) does not look down onto the plane z = {height} m")
         return (p + (height - p[2]) / ray[2] * ray)[:2]
 
+    def project(self, xyz) -> tuple[float, float] | None:
+        """Image position (``u``, ``v``) of the world point ``xyz`` (m): fractions of the image's width (from its
+        left) and height (from its top), inside the image when both lie in [0, 1] (the inverse of
+        :meth:`backproject`); None for a point not in front of the camera."""
+        right, up, fwd = self.axes()
+        d = np.asarray(xyz, dtype=float) - np.asarray(self.pos, dtype=float)
+        depth = float(d @ fwd)
+        if depth <= 0:
+            return None
+        f = 1.0 / np.tan(np.radians(self.fovy) / 2)
+        u = (float(d @ right) / depth * f * self.height / self.width + 1) / 2
+        return float(u), float((1 - float(d @ up) / depth * f) / 2)
+
     def moved(self, offset, yaw: float = 0.0) -> "CameraConfig":
         """This camera moved by ``offset`` (3,) m in its own frame — along the image's right, up and viewing
         directions (:meth:`axes`) — and its viewing direction then turned by ``yaw`` degrees about the vertical
