@@ -26,6 +26,15 @@ def test_hold_window_spans_the_demonstrations_touch_from_the_read_step():
         hold_window(np.zeros(10), 0.5, 3)
 
 
+def test_hold_window_is_the_longest_touch_not_a_press_before_it():
+    # a 4-step press (steps 5-8), no touch, then the hold (steps 14-33) and a brief touch at the release (38)
+    touch = np.array([0.0] * 5 + [3.0] * 4 + [0.0] * 5 + [0.4] * 20 + [0.0] * 4 + [1.0] + [0.0] * 3)
+    read, w = hold_window(touch, 0.2, 3)
+    assert read == 17 and w[:17].sum() == 0 and w[17:34].all() and w[34:].sum() == 0
+    read, _ = hold_window(touch, 0.5, 3)  # the hold's 0.4 N is below this threshold: only the press and release
+    assert read == 8  # the press (longest of the two), its last step as the delay runs past it
+
+
 def _episode(agent, vec_at_read, train=True):
     agent.episode_start(EpisodeStart({}, np.zeros(60)), train)
     out = []

@@ -6,8 +6,9 @@ hold* an object whose mass and friction the camera cannot see, the decision is a
 context felt rather than seen:
 
 * **when**: from the expert demonstration's pads (:class:`LearnerSetup.demo_touch`, the demo's total normal force per
-  step): the offset is chosen ``read_delay`` steps after the demo's first touch and applied while the demo touches
-  the object (zero before and after: the reach and the release stay the demonstration's);
+  step): the offset is chosen ``read_delay`` steps after the start of the demo's hold (its longest run of touching
+  steps, :func:`hold_window`) and applied while the demo holds the object (zero before and after: the reach, a
+  press before the hold and the release stay the demonstration's);
 * **context**: the policy input's tactile block at that step (the per-pad x, y, z force sums), read back in newtons
   (un-normalised with the block's statistics) and summed over the pads per axis (3,): total shear along the pads'
   x and y and total normal force (N). Summing the *normalised* forces would weigh each pad by one over its spread
@@ -32,12 +33,18 @@ from .config import TouchOffsetConfig
 
 def hold_window(demo_touch: np.ndarray, threshold: float, read_delay: int) -> tuple[int, np.ndarray]:
     """(read step, (T,) 0/1 window) from the demonstration's per-step total pad normal force ``demo_touch`` (N): the
-    window spans the steps from ``read_delay`` after the first touch (> ``threshold``) to the last touch."""
-    touch = np.flatnonzero(np.asarray(demo_touch, np.float64) > threshold)
-    if len(touch) == 0:
+    hold is the demonstration's longest run of consecutive steps touching (> ``threshold``; the first of equally
+    long runs), and the window spans it from ``read_delay`` steps after its start. A brief touch before the hold
+    (a press that pushes the object into place before the hand lifts it) does not count: the object's weight is on
+    the fingers only while they hold it."""
+    touch = np.asarray(demo_touch, np.float64) > threshold
+    if not touch.any():
         raise ValueError("the touch_offset learner needs a demonstration whose pads touch the object (every "
                          f"per-step pad force is <= {threshold} N)")
-    first, last = int(touch[0]), int(touch[-1])
+    edges = np.flatnonzero(np.diff(np.r_[0, touch.astype(np.int8), 0]))
+    starts, stops = edges[0::2], edges[1::2]  # runs [start, stop)
+    i = int(np.argmax(stops - starts))
+    first, last = int(starts[i]), int(stops[i]) - 1
     read = min(first + read_delay, last)
     w = np.zeros(len(demo_touch))
     w[read:last + 1] = 1.0

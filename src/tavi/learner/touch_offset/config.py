@@ -11,9 +11,10 @@ class TouchOffsetConfig:
     """The touch-offset learner: a GP contextual bandit over one finger offset per episode, chosen from the pads.
 
     Attributes:
-        touch_threshold: N; the demonstration holds the object while its pads' total normal force exceeds this.
-        read_delay: the offset is chosen this many control steps after the demonstration's first touch, from the
-            pads at that step (the object's weight has come onto the fingers).
+        touch_threshold: N; the demonstration touches the object while its pads' total normal force exceeds this;
+            its hold is its longest run of touching steps.
+        read_delay: the offset is chosen this many control steps after the start of the demonstration's hold, from
+            the pads at that step (the object's weight has come onto the fingers).
         space: ``grip`` (one squeeze along the task's grip direction, ``Task.grip_direction``, on the run's hand
             dims; the task must define one) or ``mask`` (one offset per hand dim of the run's mask).
         ucb_beta, min_offset_length_scale, shift_prior, seed_episodes, candidates, fit_episodes: the GP bandit's
@@ -21,7 +22,7 @@ class TouchOffsetConfig:
             learned linear map of the context, pulled towards the best episodes' least-squares map).
     """
 
-    touch_threshold: float = 0.5
+    touch_threshold: float = 0.2
     read_delay: int = 3
     space: Literal["grip", "mask"] = "mask"
     ucb_beta: float = 1.5
