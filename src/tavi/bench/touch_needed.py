@@ -76,6 +76,70 @@ def constant_grid(env, base: np.ndarray, levels: tuple[float, ...], squeeze_leve
     return {"tried": len(rows), "best": best, "rows": rows}
 
 
+class HeldConstantPolicy:
+    """Open-loop replay of ``base_actions`` (T, 23) plus ``offset`` (23,) on the steps where ``window`` (T,) is 1:
+    what the touch-offset learner executes with one offset for every object (no feedback)."""
+
+    name = "held_constant"
+
+    def __init__(self, base_actions: np.ndarray, offset: np.ndarray, window: np.ndarray):
+        self.base = np.asarray(base_actions, dtype=np.float64)
+        self.offset = np.asarray(offset, dtype=np.float64).reshape(23)
+        self.window = np.asarray(window, dtype=np.float64)
+
+    def reset(self, placement) -> None:
+        pass
+
+    def act(self, obs: dict, step: int) -> np.ndarray:
+        w = self.window[min(step, len(self.window) - 1)]
+        return self.base[min(step, len(self.base) - 1)] + w * self.offset
+
+
+def constant_search(task: str, variation: str = "physics", n_random: int = 150, n_local: int = 100,
+                    seed: int = 0) -> dict:
+    """Best constant residual by a continuous search, not a grid: ``n_random`` offsets drawn uniformly from the
+    residual box (± the hand offset scale on each of the task's residual finger dims), then ``n_local`` Gaussian
+    perturbations (σ = a sixth of the box) of the best so far, each held in the touch-offset learner's hold
+    window (:func:`tavi.learner.touch_offset.hold_window` on the demonstration's pads, its default settings) and
+    evaluated on the regime's 10 evaluation conditions. Returns the best and every row."""
+    from tavi.envs import TaviEnv
+    from tavi.evaluation import ExpertPolicy, evaluate, run_episode
+    from tavi.learner.touch_offset import TouchOffsetConfig, hold_window
+    from tavi.learner.trainer import demo_touch
+
+    env = TaviEnv(task, render_image=False, variation=variation)
+    try:
+        cfg = env.config
+        ep = run_episode(env, ExpertPolicy(env.task), placement=cfg.nominal, seed=0, record=True)
+        base = np.asarray(ep.actions)
+        tc = TouchOffsetConfig()
+        _, window = hold_window(demo_touch(ep.observations[:len(base)]), tc.touch_threshold, tc.read_delay)
+        dims = [d for d in cfg.residual_dims if d < 16]
+        box = float(cfg.hand_offset_scale)
+        rng = np.random.default_rng(seed)
+        rows: list[dict] = []
+
+        def trial(x):
+            x = np.clip(x, -box, box)
+            off = np.zeros(23)
+            off[dims] = x
+            rows.append({"offset_rad": {int(d): round(float(v), 4) for d, v in zip(dims, x)},
+                         **_counts(evaluate(env, HeldConstantPolicy(base, off, window), placements="eval")[0])})
+            return rows[-1]["successes"]
+
+        best_x, best = np.zeros(len(dims)), trial(np.zeros(len(dims)))
+        for i in range(n_random + n_local):
+            x = rng.uniform(-box, box, len(dims)) if i < n_random else best_x + rng.normal(0, box / 6, len(dims))
+            k = trial(x)
+            if k > best:
+                best_x, best = np.clip(x, -box, box), k
+        top = max(rows, key=lambda r: r["successes"])
+        return {"task": task, "variation": variation, "tried": len(rows), "window_steps": int(window.sum()),
+                "dims": dims, "box_rad": box, "best": top, "rows": rows}
+    finally:
+        env.close()
+
+
 def first_image_check(task: str, variation: str) -> dict:
     """Render the first frame of every evaluation condition and of the same placement at nominal physics."""
     from tavi.envs import TaviEnv
@@ -307,12 +371,22 @@ def main(argv=None) -> int:
                    help="only print the squeeze calibration grid (success, max sustained grip) and exit")
     p.add_argument("--reward", action="store_true",
                    help="only the OT reward's ranking of outcomes (AUROC of success vs each failure mode) and exit")
+    p.add_argument("--search", type=int, default=0, metavar="N",
+                   help="only the best constant residual by a continuous search (N random offsets + N/2 local "
+                        "ones, held in the touch-offset learner's window; physics regime) and exit")
     p.add_argument("--encoder", default=None, help="image encoder file for --reward (default: a random small CNN)")
     args = p.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(message)s")
     logging.getLogger("tavi").setLevel(logging.WARNING)  # one line per episode otherwise
     if args.calibrate:
         calibrate(args.task)
+        return 0
+    if args.search:
+        res = constant_search(args.task, "physics", n_random=args.search, n_local=args.search // 2)
+        if args.out:
+            with open(args.out, "w") as f:
+                json.dump(res, f, indent=1)
+        print({k: v for k, v in res.items() if k != "rows"})
         return 0
     if args.reward:
         res = [reward_ranking(args.task, v, args.encoder) for v in args.variations]
