@@ -44,9 +44,15 @@ def _episode(agent, vec_at_read, train=True):
     return np.array(out)
 
 
+def _touching(normal=2.0):
+    vec = np.zeros(60)
+    vec[12] = normal  # pad 0's normal force (N)
+    return vec
+
+
 def test_offset_is_zero_outside_the_window_held_inside_and_on_the_hand_dims_only():
     agent = _agent()
-    acts = _episode(agent, np.zeros(60))
+    acts = _episode(agent, _touching())
     assert np.all(acts[:agent.read_step] == 0) and np.all(acts[30:] == 0)
     held = acts[agent.read_step:30]
     assert np.abs(held).max() > 0 and np.all(held == held[0])
@@ -92,14 +98,29 @@ def test_the_bandit_learns_which_offset_pays_for_which_feel():
         load = rng.uniform(-0.8, 0.8)
         vec = np.zeros(60)
         vec[12] = load * 15  # one pad's normal force (z) carries the load
+        vec[15] = 15.0  # another pad presses steadily: the hand touches whatever the load
         acts = _episode(agent, vec)
         chosen = acts[agent.read_step, 5]
         agent.end_episode(np.array([-(chosen - load) ** 2]))
     for load in (-0.6, 0.0, 0.6):
         vec = np.zeros(60)
         vec[12] = load * 15
+        vec[15] = 15.0
         got = _episode(agent, vec, train=False)[agent.read_step, 5]
         assert abs(got - load) < 0.3, (load, got)
+
+
+def test_no_touch_at_the_read_step_keeps_the_demonstrations_grip_and_teaches_nothing():
+    agent = _agent()
+    acts = _episode(agent, _touching(0.1))  # 0.1 N: below the 0.2 N threshold, the grasp missed
+    assert np.all(acts == 0)
+    assert agent.end_episode(np.array([-1.0]))["finger_touched"] == 0.0 and len(agent.bandit.returns) == 0
+    acts = _episode(agent, _touching(2.0))
+    assert np.abs(acts).max() > 0
+    assert agent.end_episode(np.array([-1.0]))["finger_touched"] == 1.0 and len(agent.bandit.returns) == 1
+    # without a tactile input it cannot tell: it always acts (the AVI ablation)
+    blind = _agent(tactile_slice=None)
+    assert np.abs(_episode(blind, _touching(0.0))).max() > 0
 
 
 def test_state_and_policy_round_trip():
@@ -124,7 +145,7 @@ def test_grip_space_moves_one_squeeze_along_the_direction():
     d[5], d[13] = 1.0, -1.0
     agent = TouchOffsetAgent(60, 23, CFG, mask=MASK, seed=0, demo_touch=TOUCH, tactile_slice=(10, 55), direction=d)
     assert agent.mask[[5, 13]].all() and agent.mask.sum() == 2
-    acts = _episode(agent, np.zeros(60))
+    acts = _episode(agent, _touching())
     held = acts[agent.read_step]
     assert held[5] == -held[13] and held[5] != 0 and np.all(held[[1, 9]] == 0)
     acting = TouchOffsetAgent.from_policy_state(agent.policy_state())

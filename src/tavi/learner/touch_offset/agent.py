@@ -13,7 +13,10 @@ context felt rather than seen:
   (un-normalised with the block's statistics) and summed over the pads per axis (3,): total shear along the pads'
   x and y and total normal force (N). Summing the *normalised* forces would weigh each pad by one over its spread
   in the demonstration, so the pads that carry the load would count least.
-  Without a tactile input (``--method avi``) the context is empty and the bandit learns one offset for all;
+  Without a tactile input (``--method avi``) the context is empty and the bandit learns one offset for all.
+  If the pads feel nothing there (total normal force <= ``touch_threshold``: the grasp missed the object, e.g.
+  while the arm offset is still being learned), the fingers keep the demonstration's and the episode is left out
+  of the bandit's data: no touch, nothing to learn how hard to hold;
 * **what it moves**: with ``direction`` (the task's grip direction on the run's hand dims, ``Task.grip_direction``)
   one number, the squeeze along it; without, one offset per hand dim of the run's mask;
 * **critic and acting**: the held-offset learner's GP bandit (:class:`~tavi.learner.held_offset.HeldOffsetAgent`,
@@ -101,6 +104,7 @@ class TouchOffsetAgent:
             self.bandit = HeldOffsetAgent(obs_dim, action_dim, config.bandit(), mask=mask, seed=seed + 11,
                                           context=None)
         self._t = 0
+        self._untouched = False
 
     def context(self, vec: np.ndarray) -> np.ndarray:
         """(3,) per-axis sums over the pads of the tactile block of ``vec`` (N), or (1,) zeros without one."""
@@ -115,6 +119,7 @@ class TouchOffsetAgent:
     # ------------------------------------------------------------------------------------------------ acting
     def episode_start(self, start: EpisodeStart | None = None, train: bool = True) -> None:
         self._t = 0
+        self._untouched = False
         self.bandit.episode_start(None, train)
 
     def act(self, vec: np.ndarray, step: int, eval_mode: bool = False, scale: np.ndarray | None = None) -> np.ndarray:
@@ -122,10 +127,14 @@ class TouchOffsetAgent:
         times the hold window (and ``scale``)."""
         t = self._t
         self._t += 1
-        if t < self.read_step:
+        if t < self.read_step or self._untouched:
             return np.zeros(self.action_dim)
         if self.bandit.held is None:
-            self.bandit.set_context(self.context(vec))
+            ctx = self.context(vec)
+            if self.tactile_slice is not None and ctx[2] <= self.config.touch_threshold:
+                self._untouched = True  # the pads feel nothing: keep the demonstration's grip
+                return np.zeros(self.action_dim)
+            self.bandit.set_context(ctx)
         w = self.window[min(t, len(self.window) - 1)]
         if self.direction is None:
             return self.bandit.act(vec, step, eval_mode, scale) * w
@@ -139,16 +148,19 @@ class TouchOffsetAgent:
         return {}
 
     def end_episode(self, rewards) -> dict[str, float]:
+        if self._untouched:  # no touch at the read step: nothing was chosen, nothing to learn
+            return {"finger_offset_norm": 0.0, "finger_touched": 0.0}
         out = self.bandit.end_episode(rewards)
-        return {"finger_offset_norm": out["offset_norm"]}
+        return {"finger_offset_norm": out["offset_norm"], "finger_touched": 1.0}
 
     # ------------------------------------------------------------------------------------------------- state
     def state_dict(self) -> dict:
-        return {"bandit": self.bandit.state_dict(), "t": self._t}
+        return {"bandit": self.bandit.state_dict(), "t": self._t, "untouched": self._untouched}
 
     def load_state_dict(self, s: dict) -> None:
         self.bandit.load_state_dict(s["bandit"])
         self._t = int(s["t"])
+        self._untouched = bool(s.get("untouched", False))
 
     def policy_state(self) -> dict:
         return copy.deepcopy({"obs_dim": self.obs_dim, "action_dim": self.action_dim,
