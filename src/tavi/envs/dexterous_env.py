@@ -14,8 +14,10 @@ key            shape / dtype          meaning
 Action: 23 absolute targets in the paper's order: hand joints 0-15 (index, middle, ring, thumb; rad), then the
 palm position (m) and orientation quaternion (w, x, y, z). Joint targets beyond the limits and positions outside
 the workspace are clipped, the quaternion is normalised. A NaN, infinite or wrongly shaped action raises
-``ValueError``. The wrist target moves linearly (position) and by normalised interpolation (orientation) from the
-previous target to the new one over the 0.1 s control period, as an arm's Cartesian controller would.
+``ValueError``. The wrist target moves linearly (position) and by normalised interpolation (orientation) from where
+it is towards the new one over the 0.1 s control period, as an arm's Cartesian controller would, at most at the
+speeds of the env's :class:`~tavi.robot.model.ArmConfig` (1 m/s, 2π rad/s): a farther palm command is reached over
+several control periods (:attr:`TaviEnv.wrist_capped_steps` counts the periods in which the cap bound).
 
 The environment gives no reward of its own (``reward`` is always 0): TAVI computes its reward from images, by
 optimal transport against the expert demonstration. ``info["success"]`` tells whether the task is achieved.
@@ -43,6 +45,7 @@ import numpy as np
 
 from .._mujoco import mujoco
 from ..robot import allegro
+from ..robot.model import ArmConfig
 from ..robot.tactile import TACTILE_SHAPE, read_tactile, sensor_addresses
 from ..tasks import DEFAULT_TASK, ORIGINAL_OBJECT, Condition, Placement, Task, make_task
 from ..tasks.base import ACTION_DIM
@@ -88,6 +91,24 @@ def validate_action(action, low: np.ndarray, high: np.ndarray) -> np.ndarray:
     return out
 
 
+def capped_wrist_target(p0: np.ndarray, q0: np.ndarray, p1: np.ndarray, q1: np.ndarray, max_step: float,
+                        max_turn: float) -> tuple[np.ndarray, np.ndarray] | None:
+    """Where the wrist gets in one control period when it may move at most ``max_step`` (m) and turn at most
+    ``max_turn`` (rad), from pose ``(p0, q0)`` towards ``(p1, q1)`` (positions (3,) m, unit quaternions (4,) w, x, y,
+    z). Returns None when the command is within both caps (the wrist reaches it), else the pose a fraction
+    ``f = min(max_step / distance, max_turn / angle)`` of the way, by position and by rotation alike."""
+    dist = float(np.linalg.norm(p1 - p0))
+    rotvec = np.zeros(3)
+    mujoco.mju_subQuat(rotvec, np.ascontiguousarray(q1, dtype=np.float64), np.ascontiguousarray(q0, dtype=np.float64))
+    angle = float(np.linalg.norm(rotvec))  # q0 * exp(rotvec) = q1, the short way
+    if dist <= max_step and angle <= max_turn:
+        return None
+    f = min(max_step / dist if dist > max_step else 1.0, max_turn / angle if angle > max_turn else 1.0)
+    q = np.array(q0, dtype=np.float64)
+    mujoco.mju_quatIntegrate(q, rotvec, f)
+    return p0 + f * (p1 - p0), q
+
+
 class TaviEnv(gym.Env):
     """Simulated tactile Allegro hand on a Cartesian wrist, doing one of the paper's tasks.
 
@@ -105,6 +126,7 @@ class TaviEnv(gym.Env):
             calibration, :attr:`view_camera` is where the camera is this episode.
         camera_seed: seeds a per-episode shift's draws: each reset's draw depends only on it, the reset's seed
             and the requested placement (so a resumed run, or an evaluation, sees the same moves again).
+        arm: the wrist's speed caps (:class:`~tavi.robot.model.ArmConfig`); default ``ArmConfig()``.
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": CONTROL_HZ}
@@ -120,7 +142,12 @@ class TaviEnv(gym.Env):
         object: str | None = None,
         camera_shift: "CameraShift | str | None" = None,
         camera_seed: int = 0,
+        arm: ArmConfig | None = None,
     ):
+        if arm is not None and not isinstance(arm, ArmConfig):
+            raise ValueError(f"arm must be a tavi.robot.ArmConfig, got {type(arm).__name__}")
+        #: The wrist's speed caps.
+        self.arm: ArmConfig = arm or ArmConfig()
         if render_mode not in (None, "rgb_array"):
             raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
         if not isinstance(image_size, int) or not 16 <= image_size <= 1024:
@@ -176,6 +203,8 @@ class TaviEnv(gym.Env):
         self._break_force = math.inf
         self._step = 0
         self._target = np.zeros(ACTION_DIM)
+        #: Control periods of this episode in which the wrist cap bound (the wrist target fell short of the command).
+        self.wrist_capped_steps = 0
 
     # ----------------------------------------------------------------------------------------------- reset/step
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
@@ -215,6 +244,7 @@ class TaviEnv(gym.Env):
         mujoco.mj_forward(m, d)
         self._target = np.concatenate([self.config.home_joints, home_arm])
         self._step = 0
+        self.wrist_capped_steps = 0
         return self._observation(), self._info()
 
     def _move_camera(self, seed: int | None, requested: Placement) -> None:
@@ -233,14 +263,20 @@ class TaviEnv(gym.Env):
         m, d = self.model, self.data
         d.ctrl[:16] = target[:16]
         p0, q0 = d.mocap_pos[0].copy(), d.mocap_quat[0].copy()
+        p1 = target[16:19]
         q1 = target[19:] if np.dot(q0, target[19:]) >= 0 else -target[19:]
+        capped = capped_wrist_target(p0, q0, p1, q1, self.arm.max_wrist_speed / CONTROL_HZ,
+                                     self.arm.max_wrist_turn_rate / CONTROL_HZ)
+        if capped is not None:
+            p1, q1 = capped
+            self.wrist_capped_steps += 1
         per_chunk = SUBSTEPS // _CHUNKS
         sensor_bit = int(mujoco.mjtDisableBit.mjDSBL_SENSOR)
         hook = self._substep_hook
         grip = 0.0
         for c in range(_CHUNKS):
             w = (c + 1) / _CHUNKS
-            d.mocap_pos[0] = (1 - w) * p0 + w * target[16:19]
+            d.mocap_pos[0] = (1 - w) * p0 + w * p1
             q = (1 - w) * q0 + w * q1
             d.mocap_quat[0] = q / np.linalg.norm(q)
             if hook is not None:  # one substep at a time, sensors on: same physics, observable in between

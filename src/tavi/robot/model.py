@@ -56,6 +56,29 @@ class HandConfig:
     limit_solimp: tuple[float, float, float] = (0.999, 0.9999, 0.001)
 
 
+@dataclass(frozen=True)
+class ArmConfig:
+    """The simulated arm's Cartesian controller (the wrist), as :class:`~tavi.envs.TaviEnv` steps it.
+
+    Within each control period the wrist target (the mocap body that the hand root is welded to) moves from where it
+    is towards the commanded palm pose along the straight line (position) and the shortest rotation (orientation),
+    at most ``max_wrist_speed`` (m/s) and ``max_wrist_turn_rate`` (rad/s): a command further away is reached over
+    several periods, as a real arm's controller limits its tool-centre-point speed (an xArm's is at most 1 m/s).
+    Both motions are scaled by one factor, so a capped step still moves along the commanded path. The defaults are
+    well above the scripted experts' largest per-step motion (docs/robot.md, "Joint limits"), which the caps
+    therefore never touch; they stop the 6-8 m/s palm jumps of random or diverging actions.
+    """
+
+    max_wrist_speed: float = 1.0
+    max_wrist_turn_rate: float = 2 * math.pi
+
+    def __post_init__(self):
+        for name, unit in (("max_wrist_speed", "m/s"), ("max_wrist_turn_rate", "rad/s")):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
+                raise ValueError(f"ArmConfig.{name} must be a positive finite number ({unit}), got {v!r}")
+
+
 def _f(v) -> str:
     return " ".join(f"{x:.6g}" for x in np.atleast_1d(v))
 
