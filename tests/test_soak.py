@@ -1,9 +1,11 @@
 """Random-action soaks: the hand's joints stay within their limits (plus a small margin) and MuJoCo never warns.
 
-Actions are drawn uniformly from the whole action space, so the palm jumps anywhere in the workspace and turns by up
-to 180 degrees in one 0.1 s step and is driven into the table and the objects. With MuJoCo's default joint-limit
-softness, such a soak bent fingers up to 1.6 rad past their limits within 1000 steps (and past the observation
-bound of pi in longer soaks, issue 14); docs/robot.md ("Joint limits") has the measurements.
+Actions are drawn uniformly from the whole action space, so the palm is commanded anywhere in the workspace and
+turned by up to 180 degrees in one 0.1 s step, and the hand is driven into the table and the objects. With MuJoCo's
+default joint-limit softness, such a soak bent fingers up to 1.6 rad past their limits within 1000 steps (and past
+the observation bound of pi in longer soaks, issue 14); with stiff limits but an uncapped wrist (6-8 m/s palm jumps)
+100 000 steps still went up to 0.37 rad past. The wrist now moves at most 1 m/s and 2 pi rad/s (ArmConfig);
+docs/robot.md ("Joint limits") has the measurements.
 """
 
 from __future__ import annotations
@@ -20,9 +22,10 @@ from tavi.tasks import TASK_NAMES
 #: Every registered task (the paper's six). The 100 000-step soaks of each are in docs/tasks.md ("Random-action
 #: soaks"): python -m tavi.bench.task_bars --task T --soak 100000.
 TASKS = list(TASK_NAMES)
-#: Largest violation allowed (rad). Through the env directly, 50 000 random steps reached 0.37 rad; the first
-#: 1000 steps of this seed went 1.6 rad past the limits before the fix.
-MARGIN = 0.3
+#: Largest violation allowed (rad). With the wrist's speed caps, 100 000 random steps of every task stay under half
+#: of it (docs/tasks.md); without them (0.3 rad then) they reached 0.37 rad, and with soft limits the first 1000 steps
+#: of this seed went 1.6 rad past.
+MARGIN = 0.1
 #: Through the safety layer (rate limits) the violations are much smaller.
 SAFE_MARGIN = 0.1
 
