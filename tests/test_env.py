@@ -216,7 +216,10 @@ def test_out_of_range_targets_are_clipped(env):
     t = env.target
     np.testing.assert_allclose(t[:16], np.where(np.arange(16) % 2 == 0, JOINT_HIGH, JOINT_LOW), atol=1e-6)
     np.testing.assert_allclose(t[16:19], (WORKSPACE[0, 1], WORKSPACE[1, 0], WORKSPACE[2, 0]), atol=1e-6)
-    # The mocap target actually went to the clipped position, not the requested one.
+    # The mocap target actually goes to the clipped position, not the requested one (over several steps: the wrist
+    # moves at most ArmConfig.max_wrist_speed; tests/test_wrist_cap.py).
+    for _ in range(12):
+        env.step(a)
     np.testing.assert_allclose(env.data.mocap_pos[0], t[16:19], atol=1e-9)
 
 
