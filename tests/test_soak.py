@@ -22,12 +22,13 @@ from tavi.tasks import TASK_NAMES
 #: Every registered task (the paper's six). The 100 000-step soaks of each are in docs/tasks.md ("Random-action
 #: soaks"): python -m tavi.bench.task_bars --task T --soak 100000.
 TASKS = list(TASK_NAMES)
-#: Largest violation allowed (rad). With the wrist's speed caps, 100 000 random steps of every task stay under half
-#: of it (docs/tasks.md); without them (0.3 rad then) they reached 0.37 rad, and with soft limits the first 1000 steps
-#: of this seed went 1.6 rad past.
+#: Largest violation allowed (rad). With the wrist's speed caps this test's 2000 steps stay within 0.01 rad and
+#: 100 000 random steps of every task under half of it (docs/tasks.md); without them (0.3 rad then) they reached
+#: 0.37 rad, and with soft limits the first 1000 steps of this seed went 1.6 rad past.
 MARGIN = 0.1
-#: Through the safety layer (rate limits) the violations are much smaller.
-SAFE_MARGIN = 0.1
+#: Through the safety layer (rate limits) the violations are smaller still (this test's 1000 steps: at most
+#: 0.015 rad, 2026-12-15; 0.1 before the wrist's speed caps).
+SAFE_MARGIN = 0.05
 
 
 def _warnings(data) -> dict[str, int]:
