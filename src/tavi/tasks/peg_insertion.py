@@ -97,7 +97,7 @@ class PegInsertion(Task):
         return self.object or OBJECTS[0]  # a config built without objects: the original
 
     #: The squeeze calibration grid of ``python -m tavi.bench.touch_needed --calibrate``: masses, frictions, squeezes.
-    calibration_grid = ((0.03, 0.06, 0.12, 0.25), (0.75, 0.875, 1.0), tuple(np.round(np.arange(-0.1, 0.31, 0.05), 3)))
+    calibration_grid = ((0.03, 0.06, 0.12, 0.25), (0.75, 0.875, 1.0), tuple(np.round(np.arange(-0.1, 0.31, 0.025), 3)))
 
     def tactile_law(self, env, base_actions: np.ndarray):
         """The scripted tactile feedback law of this task (:class:`tavi.tasks.touch.TactileLoadLaw`) on the open-loop
@@ -189,8 +189,8 @@ class PegInsertion(Task):
 
 #: The least carrying squeeze (rad) that holds a peg, s = a + b · m g / μ (a fit to the calibration grid of the
 #: expert's plan, docs/touch.md), and the privileged expert's margin above it.
-_SQUEEZE_FIT = (-0.08, 0.096)
-SQUEEZE_MARGIN = 0.03
+_SQUEEZE_FIT = (-0.092, 0.099)
+SQUEEZE_MARGIN = 0.02
 #: The squeeze (rad past the touch) of the press onto the thumb, the same for every peg and plan.
 CLOSE_SQUEEZE = -0.04
 #: The demonstrator carries with a light squeeze, enough for the nominal (light, grippy) peg.
@@ -206,7 +206,7 @@ def squeeze_for(physics: Physics, margin: float = SQUEEZE_MARGIN) -> float:
 #: Hidden physics of the peg: 40-250 g (log-uniform), friction 0.75-1.0. The grip the pinch needs is
 #: 8 N + 3.84 m g / μ (the largest sustained grip at the privileged expert's squeeze, from the calibration grid),
 #: and the peg breaks above 1.2 × that: a squeeze firm enough for a heavy, slippery peg crushes a light, grippy one.
-PHYSICS = PhysicsRange(mass=(0.04, 0.25), friction=(0.75, 1.0), grip_base=8.0, grip_slope=3.84, break_factor=1.2)
+PHYSICS = PhysicsRange(mass=(0.04, 0.25), friction=(0.75, 1.0), grip_base=5.0, grip_slope=4.25, break_factor=1.2)
 
 
 @dataclass(frozen=True)
