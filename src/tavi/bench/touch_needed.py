@@ -340,6 +340,65 @@ def calibrate(task: str, masses=(0.03, 0.1, 0.2, 0.4), frictions=(0.7, 0.85, 1.0
     return rows
 
 
+def calibrate_law(task: str, deltas=tuple(np.round(np.arange(-0.3, 0.101, 0.04), 2)), n: int = 40,
+                  seed: int = 1000, variation: str = "physics") -> dict:
+    """The calibration of a task's tactile pinch law (:class:`tavi.tasks.touch.TactilePinchLaw`; the task's
+    ``law_pinch``, ``law_direction``, ``law_window``: peg insertion). On ``n`` training conditions of ``variation``
+    drawn with ``seed`` (never the evaluation ones): the pads at the law's reading step under open-loop replay
+    (:func:`tavi.tasks.touch.pad_load`), and the replay plus ``law_pinch + d · law_direction`` over the window for
+    each ``d`` in ``deltas`` (rad): success / broken / dropped. The law's weights are the least-squares map from the
+    pads to the centre of each condition's window (its longest run of successes; conditions without one are left
+    out). Returns the rows and the weights, with how many training conditions the fitted law's d lands in."""
+    from tavi.envs import TaviEnv
+    from tavi.evaluation import run_episode
+    from tavi.tasks.base import GRAVITY
+    from tavi.tasks.touch import pad_load
+
+    env = TaviEnv(task, render_image=False, variation=variation)
+    try:
+        t = env.task
+        base = _demo(env)
+        read, stop = t.law_window
+        window = np.zeros(env.config.episode_length)
+        window[read:stop] = 1.0
+        rng = np.random.default_rng(seed)
+        rows = []
+        for i in range(n):
+            c = t.sample_condition(rng)
+            obs, _ = env.reset(seed=seed + i, options={"condition": c})
+            for k in range(read):
+                obs, *_ = env.step(base[k])
+            feature = pad_load(obs["tactile"])
+            out = []
+            for d in deltas:
+                pol = HeldConstantPolicy(base, t.law_pinch + d * t.law_direction, window)
+                ep = run_episode(env, pol, seed=seed + i, condition=c)
+                out.append("S" if ep.success else ("B" if ep.broken else "-"))
+            x = c.physics.mass * GRAVITY / c.physics.friction
+            rows.append({"mass": c.physics.mass, "friction": c.physics.friction, "mg_over_mu": x,
+                         "pad_load": feature.tolist(), "outcomes": "".join(out)})
+            log.info("m %.3f kg, mu %.2f, m g/mu %.2f N: %s", c.physics.mass, c.physics.friction, x, "".join(out))
+    finally:
+        env.close()
+    d = np.asarray(deltas, dtype=np.float64)
+    xs, ys = [], []
+    for r in rows:
+        ok = np.r_[0, [o == "S" for o in r["outcomes"]], 0].astype(np.int8)
+        edges = np.flatnonzero(np.diff(ok))
+        if len(edges):
+            starts, stops = edges[0::2], edges[1::2]
+            j = int(np.argmax(stops - starts))
+            xs.append(r["pad_load"])
+            ys.append(0.5 * (d[starts[j]] + d[stops[j] - 1]))
+    w, *_ = np.linalg.lstsq(np.asarray(xs), np.asarray(ys), rcond=None)
+    inside = 0
+    for r in rows:
+        v = float(w @ np.asarray(r["pad_load"]))
+        inside += r["outcomes"][int(np.argmin(np.abs(d - v)))] == "S"
+    return {"task": task, "variation": variation, "deltas": d.tolist(), "rows": rows,
+            "weights": [float(v) for v in w], "with_a_window": len(ys), "inside": inside, "of": len(rows)}
+
+
 def markdown(res: dict) -> str:
     def n(r, key):
         return f"{r[key]['successes']}/{r[key]['episodes']}" if key in r else "-"
@@ -369,6 +428,8 @@ def main(argv=None) -> int:
     p.add_argument("--out", default=None, help="JSON file for the full results")
     p.add_argument("--calibrate", action="store_true",
                    help="only print the squeeze calibration grid (success, max sustained grip) and exit")
+    p.add_argument("--calibrate-law", action="store_true",
+                   help="only the tactile pinch law's calibration on training conditions (peg insertion) and exit")
     p.add_argument("--reward", action="store_true",
                    help="only the OT reward's ranking of outcomes (AUROC of success vs each failure mode) and exit")
     p.add_argument("--search", type=int, default=0, metavar="N",
@@ -380,6 +441,13 @@ def main(argv=None) -> int:
     logging.getLogger("tavi").setLevel(logging.WARNING)  # one line per episode otherwise
     if args.calibrate:
         calibrate(args.task)
+        return 0
+    if args.calibrate_law:
+        res = calibrate_law(args.task)
+        if args.out:
+            with open(args.out, "w") as f:
+                json.dump(res, f, indent=1)
+        print({k: v for k, v in res.items() if k != "rows"})
         return 0
     if args.search:
         res = constant_search(args.task, "physics", n_random=args.search, n_local=args.search // 2)

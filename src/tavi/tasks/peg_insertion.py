@@ -64,6 +64,17 @@ BROKEN_RADIUS_FRACTION = 1 / 3
 BROKEN_RGBA = (0.92, 0.9, 0.86, 1.0)
 #: The control step at which the tactile law reads the pads: the closing pinch has the peg's weight on the fingers.
 READ_STEP = 35
+#: The tactile law's pinch (23,): the thumb's j1 (dim 13) closed by the full residual, 0.3 rad, on the steps of the
+#: demonstration's hold (:data:`LAW_WINDOW`), so that the thumb presses the peg onto the middle fingertip, the two
+#: pads opposite each other across the peg: this pinch holds a peg with less force than the plan's squeeze
+#: (docs/touch.md, "Tactile law"). The middle finger's j1 (dim 5, :data:`LAW_DIRECTION`) sets how hard.
+LAW_PINCH = np.zeros(23)
+LAW_PINCH[13] = -0.3
+LAW_DIRECTION = np.zeros(23)
+LAW_DIRECTION[5] = 1.0
+#: Steps [read, stop) of the tactile law's pinch: from the pads' reading to the end of the demonstration's hold
+#: (its longest touching run, as :func:`tavi.learner.touch_offset.hold_window` finds it: steps 35-78).
+LAW_WINDOW = (READ_STEP, 79)
 
 
 class PegInsertion(Task):
@@ -99,14 +110,20 @@ class PegInsertion(Task):
     #: The squeeze calibration grid of ``python -m tavi.bench.touch_needed --calibrate``: masses, frictions, squeezes.
     calibration_grid = ((0.03, 0.06, 0.12, 0.25), (0.75, 0.875, 1.0), tuple(np.round(np.arange(-0.1, 0.31, 0.025), 3)))
 
-    def tactile_law(self, env, base_actions: np.ndarray):
-        """The scripted tactile feedback law of this task (:class:`tavi.tasks.touch.TactileLoadLaw`) on the open-loop
-        replay of ``base_actions`` (T, 23): the pads at the closing pinch mapped linearly to the carrying squeeze,
-        the map fitted on training conditions of ``env`` (:func:`tavi.tasks.touch.fit_pad_load`)."""
-        from .touch import TactileLoadLaw, fit_pad_load
+    #: The tactile law's pinch family (:class:`tavi.tasks.touch.TactilePinchLaw`): a held residual over the
+    #: demonstration's hold, ``law_pinch + d · law_direction`` (23,), from step ``law_window[0]`` to
+    #: ``law_window[1]`` (exclusive). See :data:`LAW_PINCH`.
+    law_pinch, law_direction, law_window = LAW_PINCH, LAW_DIRECTION, LAW_WINDOW
 
-        w, _ = fit_pad_load(env, base_actions, squeeze_for, read=READ_STEP)
-        return TactileLoadLaw(base_actions, self, w, read=READ_STEP)
+    def tactile_law(self, env, base_actions: np.ndarray):
+        """The scripted tactile feedback law of this task (:class:`tavi.tasks.touch.TactilePinchLaw`) on the open-loop
+        replay of ``base_actions`` (T, 23): the pads at the closing pinch (step :data:`READ_STEP`) mapped linearly
+        (:data:`LAW_WEIGHTS`, calibrated on training conditions of the physics regime) to the middle finger's j1
+        offset of the thumb-led pinch (:data:`LAW_PINCH`), held to the end of the hold. ``env`` is not used (the map
+        is the same in every regime)."""
+        from .touch import TactilePinchLaw
+
+        return TactilePinchLaw(base_actions, LAW_PINCH, LAW_DIRECTION, LAW_WEIGHTS, *LAW_WINDOW)
 
     def mark_broken(self, model) -> None:
         """A broken peg is crushed: pale (:data:`BROKEN_RGBA`), a third of its radius, its friction down to
@@ -201,6 +218,13 @@ def squeeze_for(physics: Physics, margin: float = SQUEEZE_MARGIN) -> float:
     """The privileged expert's carrying squeeze (rad) for an object: ``margin`` above the least that holds it."""
     a, b = _SQUEEZE_FIT
     return float(a + b * physics.mass * GRAVITY / physics.friction + margin)
+
+
+#: The tactile law's map (4,) from the pads at step :data:`READ_STEP` (:func:`tavi.tasks.touch.pad_load`: 1, total
+#: normal force N, total shear x, y N) to the middle j1 offset d (rad) of its pinch: least squares onto the centres of
+#: the windows of d that hold the peg without crushing it, on 40 training conditions of the physics regime (seed
+#: 1000, never the evaluation ones): ``python -m tavi.bench.touch_needed --calibrate-law`` (docs/touch.md).
+LAW_WEIGHTS = (0.9785, -0.18831, 0.22150, 1.37883)
 
 
 #: Hidden physics of the peg: 40-250 g (log-uniform), friction 0.75-1.0. The grip the pinch needs is

@@ -145,6 +145,37 @@ class TactileLoadLaw:
         return a
 
 
+class TactilePinchLaw:
+    """Open-loop replay of ``base_actions`` (T, 23) plus a pinch held over the hold, set by touch: at step ``read``
+    it reads the pads (:func:`pad_load` of ``obs["tactile"]``), sets d = ``weights`` · pad_load (rad; ``weights``
+    fitted on training conditions, :func:`fit_pad_load`) and from then on, up to step ``stop`` (exclusive), adds
+    ``pinch + d · direction`` (both (23,), rad) to the actions. This is a held residual chosen by touch, the kind of
+    offset the touch-offset learner holds in its window. No privileged state."""
+
+    name = "tactile_pinch_law"
+
+    def __init__(self, base_actions: np.ndarray, pinch: np.ndarray, direction: np.ndarray, weights, read: int,
+                 stop: int):
+        self.base = np.asarray(base_actions, dtype=np.float64)
+        self.pinch = np.asarray(pinch, dtype=np.float64).reshape(23)
+        self.direction = np.asarray(direction, dtype=np.float64).reshape(23)
+        self.weights, self.read, self.stop = np.asarray(weights, dtype=np.float64), int(read), int(stop)
+        if not 0 < self.read < self.stop:
+            raise ValueError(f"TactilePinchLaw: need 0 < read < stop, got read={read}, stop={stop}")
+        self.reset(None)
+
+    def reset(self, placement: Placement | None) -> None:
+        self.d: float | None = None
+
+    def act(self, obs: dict, step: int) -> np.ndarray:
+        if step == self.read:
+            self.d = float(self.weights @ pad_load(obs["tactile"]))
+        a = self.base[min(step, len(self.base) - 1)].copy()
+        if self.d is not None and step < self.stop:
+            a += self.pinch + self.d * self.direction
+        return a
+
+
 def fit_replay_law(env, base_actions: np.ndarray, read: int, feature, target, n: int, seed: int):
     """Least-squares weights w of ``target(physics)`` on ``feature(obs, base_actions)`` (a vector with its constant
     term) read at step ``read`` of the open-loop replay of ``base_actions``, over ``n`` training conditions of
