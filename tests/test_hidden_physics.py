@@ -173,36 +173,36 @@ def test_a_broken_peg_is_a_failure_and_looks_broken():
         env.close()
 
 
-def test_tactile_load_law_reads_only_the_pads_and_holds_the_heavy_peg():
-    """The pads at the weighing lift tell a heavy peg from a light one: the law, fitted on training conditions
-    (never the evaluation ones), squeezes the heaviest evaluation peg harder than the lightest, holds the heavy one
-    the demonstration drops, and does not crush the light one; it reads nothing but ``obs["tactile"]``."""
-    from tavi.tasks.peg_insertion import squeeze_for
-    from tavi.tasks.touch import TactileLoadLaw, fit_pad_load
+def test_tactile_law_reads_only_the_pads_and_holds_light_and_heavy_pegs():
+    """The pads at the closing pinch tell a heavy peg from a light one: the task's law (its map calibrated on training
+    conditions, never the evaluation ones) pinches the heaviest evaluation peg harder than the lightest, holds the
+    heavy one the demonstration drops, does not crush the light one, and holds its pinch only over the hold; it
+    reads nothing but ``obs["tactile"]``."""
+    from tavi.tasks.peg_insertion import LAW_WINDOW
 
     env = TaviEnv("peg_insertion", render_image=False, variation="physics")
     base = _demo_actions(env)
-    w, _ = fit_pad_load(env, base, squeeze_for, n=16)
+    law = env.task.tactile_law(env, base)
     conds = sorted(env.task.eval_conditions(), key=lambda c: c.physics.mass)
-    nominal = env.config.nominal
-    law = TactileLoadLaw(base, env.task, w)
-    squeezes = []
+    pinches = []
     for c in (conds[0], conds[-1]):
-        ep = run_episode(env, law, seed=0, condition=Condition(nominal, c.physics))
+        ep = run_episode(env, law, seed=0, condition=c)
         assert ep.success and not ep.broken, c
-        squeezes.append(law.squeeze)
-    assert squeezes[1] > squeezes[0] + 0.1
-    ep = run_episode(env, OpenLoopPolicy(base), seed=0, condition=Condition(nominal, conds[-1].physics))
+        pinches.append(law.d)
+    assert pinches[1] > pinches[0] + 0.05
+    ep = run_episode(env, OpenLoopPolicy(base), seed=0, condition=conds[-1])
     assert not ep.success
-    # Only the tactile reading moves the law: blank the other observations and the actions are the same.
+    # Only the tactile reading moves the law, and only within its window.
     obs, _ = env.reset(seed=0, options={"condition": conds[-1]})
-    law.reset(None)
     blank = {k: np.zeros_like(v) for k, v in obs.items() if k != "tactile"}
     tac = np.zeros((15, 4, 4, 3), dtype=np.float32)
-    a = [law.act({**obs, "tactile": tac}, t) for t in range(40)]
-    law.reset(None)
-    b = [law.act({**blank, "tactile": tac}, t) for t in range(40)]
-    assert np.array_equal(np.array(a), np.array(b))
+    runs = []
+    for o in (obs, blank):
+        law.reset(None)
+        runs.append(np.array([law.act({**o, "tactile": tac}, t) for t in range(env.config.episode_length)]))
+    np.testing.assert_array_equal(runs[0], runs[1])
+    moved = np.flatnonzero(np.abs(runs[0] - base[: len(runs[0])]).max(axis=1) > 0)
+    assert moved.min() == LAW_WINDOW[0] and moved.max() == LAW_WINDOW[1] - 1
 
 
 def test_random_evaluation_samples_physics():

@@ -100,10 +100,10 @@ def test_a_peg_crushed_in_the_cup_looks_pale_not_like_a_success():
     try:
         base = np.asarray(run_episode(env, ExpertPolicy(env.task), placement=env.config.nominal, seed=0,
                                       record=True).actions)
-        cond = env.task.eval_conditions()[2]  # 63 g: the +0.1 rad squeeze holds it and crushes it at the cup
+        cond = env.task.eval_conditions()[2]  # 63 g: the +0.06 rad squeeze holds it and crushes it at the cup
         ok = run_episode(env, PrivilegedExpertPolicy(env), seed=0, condition=cond, record=True)
         off = np.zeros(23)
-        off[:16] = 0.1 * SQUEEZE_DIRECTION
+        off[:16] = 0.06 * SQUEEZE_DIRECTION
         ep = run_episode(env, ConstantResidualPolicy(base, off), seed=0, condition=cond, record=True)
         x, y, _ = env.data.xpos[env.task.object_body_id(env.model)]
     finally:

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -177,7 +177,7 @@ class PegInsertion(Task):
         peg; the squeeze it carries with comes in with the closing pinch, as the peg's weight comes onto the fingers
         (the pads feel it by step 35, :data:`READ_STEP`): the demonstration's :data:`DEMO_SQUEEZE` without
         ``physics``, or with it :func:`squeeze_for` that peg (privileged)."""
-        sq = DEMO_SQUEEZE if physics is None else squeeze_for(physics)
+        sq = DEMO_SQUEEZE if physics is None else squeeze_for(physics) + self.peg.carry_shift
         return self._plan(placement, sq)
 
     def _plan(self, placement: Placement, sq: float) -> ExpertPlan:
@@ -247,6 +247,9 @@ class PegObject(TaskObject):
             the same past-the-touch on every peg; the original demonstration has 0 and knows nothing of it.
         release_raise: m; the expert lets go of this peg this much higher above the cup (a peg held further from
             the palm would be pushed up into the pinch by the cup's floor).
+        carry_shift: rad added to the privileged expert's carrying squeeze (:func:`squeeze_for`) for this peg: the
+            least squeeze that holds it, from the original's (the thick peg: +0.03, measured at the nominal physics,
+            docs/touch.md). The demonstration's squeeze does not get it.
     """
 
     shape: str = "cylinder"
@@ -255,6 +258,7 @@ class PegObject(TaskObject):
     rgba: str = "0.85 0.2 0.15 1"
     squeeze_shift: float = 0.0
     release_raise: float = 0.0
+    carry_shift: float = 0.0
 
     def __post_init__(self):
         if self.shape not in ("cylinder", "box"):
@@ -278,11 +282,11 @@ OBJECTS: tuple[PegObject, ...] = (
               "less inertia about its axis at equal mass", shape="box", radius=0.012, rgba="0.2 0.65 0.3 1",
               release_raise=0.01),
     PegObject("thick", "a yellow cylinder of 17.5 mm radius (35 mm across), 9 cm tall: 36 % more inertia about its "
-              "axis at equal mass", radius=0.0175, rgba="0.95 0.8 0.2 1", squeeze_shift=-0.03, release_raise=0.02),
+              "axis at equal mass", radius=0.0175, rgba="0.95 0.8 0.2 1", squeeze_shift=-0.03, release_raise=0.02,
+              carry_shift=0.03),
     PegObject("heavy", "a grey steel-like cylinder of the original's size, 80-300 g and grippier (friction 0.85-1)",
               rgba="0.55 0.57 0.6 1",
-              physics_range=PhysicsRange(mass=(0.08, 0.3), friction=(0.85, 1.0), grip_base=8.0, grip_slope=3.84,
-                                         break_factor=1.2)),
+              physics_range=replace(PHYSICS, mass=(0.08, 0.3), friction=(0.85, 1.0))),
 )
 
 NOMINAL = Placement(0.06, -0.08)
