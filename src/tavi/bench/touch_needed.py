@@ -6,7 +6,7 @@ task's full placement ranges), on the regime's 10 fixed evaluation conditions:
 * open-loop replay of the demonstration (recorded at the nominal placement and physics);
 * the privileged expert (knows the hidden physics; ``tavi.tasks.touch.PrivilegedExpertPolicy``);
 * a scripted tactile feedback law (reads ``obs["tactile"]`` only): the task's own ``tactile_law`` (peg insertion:
-  ``TactileLoadLaw``, sponge flipping: ``TactileLoadSqueeze``; fitted on training conditions drawn with seed 1000,
+  ``TactilePinchLaw``, sponge flipping: ``TactileLoadSqueeze``; fitted on training conditions drawn with seed 1000,
   never on the evaluation conditions), else ``TactileGripReflex``; and a proprioceptive load law (``ThumbLoadLaw``;
   reads ``obs["hand_joints"]``; its mass fit is made on 24 training conditions of seed 1000);
 * on 20 random conditions (seed 100): open-loop replay, the privileged expert and the tactile law;
@@ -20,7 +20,9 @@ Usage (results go to docs/touch.md):
     MUJOCO_GL=egl PYTHONPATH=src nice -n 10 python -m tavi.bench.touch_needed --task peg_insertion --out touch.json
 
 ``--reward`` instead checks whether the OT reward ranks the outcomes of these rollouts (AUROC of success against
-each failure mode, under a given or a random image encoder); ``--calibrate`` prints a task's squeeze calibration.
+each failure mode, under a given or a random image encoder); ``--calibrate`` prints a task's squeeze calibration;
+``--calibrate-law`` calibrates a task's tactile pinch law on training conditions; ``--search N`` looks for the best
+constant residual by a continuous search.
 """
 
 from __future__ import annotations
