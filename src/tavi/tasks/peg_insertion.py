@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -64,6 +64,17 @@ BROKEN_RADIUS_FRACTION = 1 / 3
 BROKEN_RGBA = (0.92, 0.9, 0.86, 1.0)
 #: The control step at which the tactile law reads the pads: the closing pinch has the peg's weight on the fingers.
 READ_STEP = 35
+#: The tactile law's pinch (23,): the thumb's j1 (dim 13) closed by the full residual, 0.3 rad, on the steps of the
+#: demonstration's hold (:data:`LAW_WINDOW`), so that the thumb presses the peg onto the middle fingertip, the two
+#: pads opposite each other across the peg: this pinch holds a peg with less force than the plan's squeeze
+#: (docs/touch.md, "Tactile law"). The middle finger's j1 (dim 5, :data:`LAW_DIRECTION`) sets how hard.
+LAW_PINCH = np.zeros(23)
+LAW_PINCH[13] = -0.3
+LAW_DIRECTION = np.zeros(23)
+LAW_DIRECTION[5] = 1.0
+#: Steps [read, stop) of the tactile law's pinch: from the pads' reading to the end of the demonstration's hold
+#: (its longest touching run, as :func:`tavi.learner.touch_offset.hold_window` finds it: steps 35-78).
+LAW_WINDOW = (READ_STEP, 79)
 
 
 class PegInsertion(Task):
@@ -97,16 +108,22 @@ class PegInsertion(Task):
         return self.object or OBJECTS[0]  # a config built without objects: the original
 
     #: The squeeze calibration grid of ``python -m tavi.bench.touch_needed --calibrate``: masses, frictions, squeezes.
-    calibration_grid = ((0.03, 0.06, 0.12, 0.25), (0.75, 0.875, 1.0), tuple(np.round(np.arange(-0.1, 0.31, 0.05), 3)))
+    calibration_grid = ((0.03, 0.06, 0.12, 0.25), (0.75, 0.875, 1.0), tuple(np.round(np.arange(-0.1, 0.31, 0.025), 3)))
+
+    #: The tactile law's pinch family (:class:`tavi.tasks.touch.TactilePinchLaw`): a held residual over the
+    #: demonstration's hold, ``law_pinch + d · law_direction`` (23,), from step ``law_window[0]`` to
+    #: ``law_window[1]`` (exclusive). See :data:`LAW_PINCH`.
+    law_pinch, law_direction, law_window = LAW_PINCH, LAW_DIRECTION, LAW_WINDOW
 
     def tactile_law(self, env, base_actions: np.ndarray):
-        """The scripted tactile feedback law of this task (:class:`tavi.tasks.touch.TactileLoadLaw`) on the open-loop
-        replay of ``base_actions`` (T, 23): the pads at the closing pinch mapped linearly to the carrying squeeze,
-        the map fitted on training conditions of ``env`` (:func:`tavi.tasks.touch.fit_pad_load`)."""
-        from .touch import TactileLoadLaw, fit_pad_load
+        """The scripted tactile feedback law of this task (:class:`tavi.tasks.touch.TactilePinchLaw`) on the open-loop
+        replay of ``base_actions`` (T, 23): the pads at the closing pinch (step :data:`READ_STEP`) mapped linearly
+        (:data:`LAW_WEIGHTS`, calibrated on training conditions of the physics regime) to the middle finger's j1
+        offset of the thumb-led pinch (:data:`LAW_PINCH`), held to the end of the hold. ``env`` is not used (the map
+        is the same in every regime)."""
+        from .touch import TactilePinchLaw
 
-        w, _ = fit_pad_load(env, base_actions, squeeze_for, read=READ_STEP)
-        return TactileLoadLaw(base_actions, self, w, read=READ_STEP)
+        return TactilePinchLaw(base_actions, LAW_PINCH, LAW_DIRECTION, LAW_WEIGHTS, *LAW_WINDOW)
 
     def mark_broken(self, model) -> None:
         """A broken peg is crushed: pale (:data:`BROKEN_RGBA`), a third of its radius, its friction down to
@@ -160,7 +177,7 @@ class PegInsertion(Task):
         peg; the squeeze it carries with comes in with the closing pinch, as the peg's weight comes onto the fingers
         (the pads feel it by step 35, :data:`READ_STEP`): the demonstration's :data:`DEMO_SQUEEZE` without
         ``physics``, or with it :func:`squeeze_for` that peg (privileged)."""
-        sq = DEMO_SQUEEZE if physics is None else squeeze_for(physics)
+        sq = DEMO_SQUEEZE if physics is None else squeeze_for(physics) + self.peg.carry_shift
         return self._plan(placement, sq)
 
     def _plan(self, placement: Placement, sq: float) -> ExpertPlan:
@@ -189,8 +206,8 @@ class PegInsertion(Task):
 
 #: The least carrying squeeze (rad) that holds a peg, s = a + b · m g / μ (a fit to the calibration grid of the
 #: expert's plan, docs/touch.md), and the privileged expert's margin above it.
-_SQUEEZE_FIT = (-0.08, 0.096)
-SQUEEZE_MARGIN = 0.03
+_SQUEEZE_FIT = (-0.092, 0.099)
+SQUEEZE_MARGIN = 0.02
 #: The squeeze (rad past the touch) of the press onto the thumb, the same for every peg and plan.
 CLOSE_SQUEEZE = -0.04
 #: The demonstrator carries with a light squeeze, enough for the nominal (light, grippy) peg.
@@ -203,10 +220,17 @@ def squeeze_for(physics: Physics, margin: float = SQUEEZE_MARGIN) -> float:
     return float(a + b * physics.mass * GRAVITY / physics.friction + margin)
 
 
+#: The tactile law's map (4,) from the pads at step :data:`READ_STEP` (:func:`tavi.tasks.touch.pad_load`: 1, total
+#: normal force N, total shear x, y N) to the middle j1 offset d (rad) of its pinch: least squares onto the centres of
+#: the windows of d that hold the peg without crushing it, on 40 training conditions of the physics regime (seed
+#: 1000, never the evaluation ones): ``python -m tavi.bench.touch_needed --calibrate-law`` (docs/touch.md).
+LAW_WEIGHTS = (0.9785, -0.18831, 0.22150, 1.37883)
+
+
 #: Hidden physics of the peg: 40-250 g (log-uniform), friction 0.75-1.0. The grip the pinch needs is
 #: 8 N + 3.84 m g / μ (the largest sustained grip at the privileged expert's squeeze, from the calibration grid),
 #: and the peg breaks above 1.2 × that: a squeeze firm enough for a heavy, slippery peg crushes a light, grippy one.
-PHYSICS = PhysicsRange(mass=(0.04, 0.25), friction=(0.75, 1.0), grip_base=8.0, grip_slope=3.84, break_factor=1.2)
+PHYSICS = PhysicsRange(mass=(0.04, 0.25), friction=(0.75, 1.0), grip_base=5.0, grip_slope=4.25, break_factor=1.2)
 
 
 @dataclass(frozen=True)
@@ -223,6 +247,9 @@ class PegObject(TaskObject):
             the same past-the-touch on every peg; the original demonstration has 0 and knows nothing of it.
         release_raise: m; the expert lets go of this peg this much higher above the cup (a peg held further from
             the palm would be pushed up into the pinch by the cup's floor).
+        carry_shift: rad added to the privileged expert's carrying squeeze (:func:`squeeze_for`) for this peg: the
+            least squeeze that holds it, from the original's (the thick peg: +0.03, measured at the nominal physics,
+            docs/touch.md). The demonstration's squeeze does not get it.
     """
 
     shape: str = "cylinder"
@@ -231,6 +258,7 @@ class PegObject(TaskObject):
     rgba: str = "0.85 0.2 0.15 1"
     squeeze_shift: float = 0.0
     release_raise: float = 0.0
+    carry_shift: float = 0.0
 
     def __post_init__(self):
         if self.shape not in ("cylinder", "box"):
@@ -254,11 +282,11 @@ OBJECTS: tuple[PegObject, ...] = (
               "less inertia about its axis at equal mass", shape="box", radius=0.012, rgba="0.2 0.65 0.3 1",
               release_raise=0.01),
     PegObject("thick", "a yellow cylinder of 17.5 mm radius (35 mm across), 9 cm tall: 36 % more inertia about its "
-              "axis at equal mass", radius=0.0175, rgba="0.95 0.8 0.2 1", squeeze_shift=-0.03, release_raise=0.02),
+              "axis at equal mass", radius=0.0175, rgba="0.95 0.8 0.2 1", squeeze_shift=-0.03, release_raise=0.02,
+              carry_shift=0.03),
     PegObject("heavy", "a grey steel-like cylinder of the original's size, 80-300 g and grippier (friction 0.85-1)",
               rgba="0.55 0.57 0.6 1",
-              physics_range=PhysicsRange(mass=(0.08, 0.3), friction=(0.85, 1.0), grip_base=8.0, grip_slope=3.84,
-                                         break_factor=1.2)),
+              physics_range=replace(PHYSICS, mass=(0.08, 0.3), friction=(0.85, 1.0))),
 )
 
 NOMINAL = Placement(0.06, -0.08)
