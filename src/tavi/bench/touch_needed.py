@@ -382,16 +382,15 @@ def calibrate_law(task: str, deltas=tuple(np.round(np.arange(-0.3, 0.101, 0.04),
             log.info("m %.3f kg, mu %.2f, m g/mu %.2f N: %s", c.physics.mass, c.physics.friction, x, "".join(out))
     finally:
         env.close()
+    from tavi.learner.touch_offset import longest_run
+
     d = np.asarray(deltas, dtype=np.float64)
     xs, ys = [], []
     for r in rows:
-        ok = np.r_[0, [o == "S" for o in r["outcomes"]], 0].astype(np.int8)
-        edges = np.flatnonzero(np.diff(ok))
-        if len(edges):
-            starts, stops = edges[0::2], edges[1::2]
-            j = int(np.argmax(stops - starts))
+        run = longest_run([o == "S" for o in r["outcomes"]])
+        if run is not None:
             xs.append(r["pad_load"])
-            ys.append(0.5 * (d[starts[j]] + d[stops[j] - 1]))
+            ys.append(0.5 * (d[run[0]] + d[run[1] - 1]))
     w, *_ = np.linalg.lstsq(np.asarray(xs), np.asarray(ys), rcond=None)
     inside = 0
     for r in rows:
@@ -444,15 +443,9 @@ def main(argv=None) -> int:
     if args.calibrate:
         calibrate(args.task)
         return 0
-    if args.calibrate_law:
-        res = calibrate_law(args.task)
-        if args.out:
-            with open(args.out, "w") as f:
-                json.dump(res, f, indent=1)
-        print({k: v for k, v in res.items() if k != "rows"})
-        return 0
-    if args.search:
-        res = constant_search(args.task, "physics", n_random=args.search, n_local=args.search // 2)
+    if args.calibrate_law or args.search:
+        res = (calibrate_law(args.task) if args.calibrate_law else
+               constant_search(args.task, "physics", n_random=args.search, n_local=args.search // 2))
         if args.out:
             with open(args.out, "w") as f:
                 json.dump(res, f, indent=1)

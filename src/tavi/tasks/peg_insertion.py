@@ -228,8 +228,8 @@ LAW_WEIGHTS = (0.9785, -0.18831, 0.22150, 1.37883)
 
 
 #: Hidden physics of the peg: 40-250 g (log-uniform), friction 0.75-1.0. The grip the pinch needs is
-#: 8 N + 3.84 m g / μ (the largest sustained grip at the privileged expert's squeeze, from the calibration grid),
-#: and the peg breaks above 1.2 × that: a squeeze firm enough for a heavy, slippery peg crushes a light, grippy one.
+#: 5 N + 4.25 m g / μ (the least grip with which the expert's pinch holds the peg, from the calibration grid), and
+#: the peg breaks above 1.2 × that: a squeeze firm enough for a heavy, slippery peg crushes a light, grippy one.
 PHYSICS = PhysicsRange(mass=(0.04, 0.25), friction=(0.75, 1.0), grip_base=5.0, grip_slope=4.25, break_factor=1.2)
 
 

@@ -118,37 +118,10 @@ def pad_load(tactile: np.ndarray) -> np.ndarray:
     return np.array([1.0, float(np.clip(t[..., 2], 0, None).sum()), float(sx), float(sy)])
 
 
-class TactileLoadLaw:
-    """Open-loop replay of ``base_actions``; at step ``read`` of the weighing lift (the peg's weight has come onto
-    the fingers, the carrying squeeze is not set yet) it reads the pads (:func:`pad_load`: total normal force and
-    total shear, ``obs["tactile"]`` only), maps them linearly to a squeeze ``w · pad_load + margin`` (``weights``
-    = w, fitted on training conditions, docs/touch.md) and from then on adds ``task.grip_offsets(squeeze)``."""
-
-    name = "tactile_load_law"
-
-    def __init__(self, base_actions: np.ndarray, task: Task, weights, read: int = 35, margin: float = 0.0):
-        self.base = np.asarray(base_actions, dtype=np.float64)
-        self.task, self.weights, self.read, self.margin = task, np.asarray(weights, dtype=np.float64), read, margin
-        self.reset(None)
-
-    def reset(self, placement: Placement | None) -> None:
-        self._offsets = None
-        self.squeeze = None
-
-    def act(self, obs: dict, step: int) -> np.ndarray:
-        if step == self.read:
-            self.squeeze = float(self.weights @ pad_load(obs["tactile"]) + self.margin)
-            self._offsets = self.task.grip_offsets(self.squeeze)
-        a = self.base[min(step, len(self.base) - 1)].copy()
-        if self._offsets is not None:
-            a[:16] += self._offsets[min(step, len(self._offsets) - 1)]
-        return a
-
-
 class TactilePinchLaw:
     """Open-loop replay of ``base_actions`` (T, 23) plus a pinch held over the hold, set by touch: at step ``read``
     it reads the pads (:func:`pad_load` of ``obs["tactile"]``), sets d = ``weights`` · pad_load (rad; ``weights``
-    fitted on training conditions, :func:`fit_pad_load`) and from then on, up to step ``stop`` (exclusive), adds
+    calibrated on training conditions, ``python -m tavi.bench.touch_needed --calibrate-law``) and from then on, up to step ``stop`` (exclusive), adds
     ``pinch + d · direction`` (both (23,), rad) to the actions. This is a held residual chosen by touch, the kind of
     offset the touch-offset learner holds in its window. No privileged state."""
 
@@ -192,12 +165,6 @@ def fit_replay_law(env, base_actions: np.ndarray, read: int, feature, target, n:
     A = np.asarray(xs, dtype=np.float64)
     coef, *_ = np.linalg.lstsq(A, np.asarray(ys), rcond=None)
     return coef, float(np.sqrt(np.mean((A @ coef - ys) ** 2)))
-
-
-def fit_pad_load(env, base_actions: np.ndarray, target, read: int = 35, n: int = 40, seed: int = 1000):
-    """Weights w (4,) of ``target(physics)`` (the privileged squeeze, rad) on :func:`pad_load` at step ``read``
-    (:func:`fit_replay_law`); returns (w, rms error in rad)."""
-    return fit_replay_law(env, base_actions, read, lambda obs: pad_load(obs["tactile"]), target, n, seed)
 
 
 def grip_direction(task: Task) -> np.ndarray | None:

@@ -34,20 +34,29 @@ from ..held_offset import HeldOffsetAgent, HeldOffsetConfig
 from .config import TouchOffsetConfig
 
 
+def longest_run(flags) -> tuple[int, int] | None:
+    """[start, stop) of the longest run of true entries of the 1-d ``flags`` (the first of equally long runs), or
+    None if none is true."""
+    f = np.asarray(flags, dtype=bool).astype(np.int8)
+    edges = np.flatnonzero(np.diff(np.r_[0, f, 0]))
+    if len(edges) == 0:
+        return None
+    starts, stops = edges[0::2], edges[1::2]
+    i = int(np.argmax(stops - starts))
+    return int(starts[i]), int(stops[i])
+
+
 def hold_window(demo_touch: np.ndarray, threshold: float, read_delay: int) -> tuple[int, np.ndarray]:
     """(read step, (T,) 0/1 window) from the demonstration's per-step total pad normal force ``demo_touch`` (N): the
     hold is the demonstration's longest run of consecutive steps touching (> ``threshold``; the first of equally
     long runs), and the window spans it from ``read_delay`` steps after its start. A brief touch before the hold
     (a press that pushes the object into place before the hand lifts it) does not count: the object's weight is on
     the fingers only while they hold it."""
-    touch = np.asarray(demo_touch, np.float64) > threshold
-    if not touch.any():
+    run = longest_run(np.asarray(demo_touch, np.float64) > threshold)
+    if run is None:
         raise ValueError("the touch_offset learner needs a demonstration whose pads touch the object (every "
                          f"per-step pad force is <= {threshold} N)")
-    edges = np.flatnonzero(np.diff(np.r_[0, touch.astype(np.int8), 0]))
-    starts, stops = edges[0::2], edges[1::2]  # runs [start, stop)
-    i = int(np.argmax(stops - starts))
-    first, last = int(starts[i]), int(stops[i]) - 1
+    first, last = run[0], run[1] - 1
     read = min(first + read_delay, last)
     w = np.zeros(len(demo_touch))
     w[read:last + 1] = 1.0
@@ -183,4 +192,4 @@ class TouchOffsetAgent:
         return agent
 
 
-__all__ = ["HeldOffsetConfig", "TouchOffsetAgent", "hold_window"]
+__all__ = ["HeldOffsetConfig", "TouchOffsetAgent", "hold_window", "longest_run"]
