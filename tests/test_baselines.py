@@ -245,6 +245,8 @@ def test_run_baseline_bad_input(tmp_path):
         run_baseline("knn", "peg_insertion", tmp_path / "a")
     with pytest.raises(InputError, match="unknown task"):
         run_baseline("tdex", "juggling", tmp_path / "a")
+    with pytest.raises(InputError, match="variation must be one of"):
+        run_baseline("tdex", "peg_insertion", tmp_path / "a", variation="paper")
     with pytest.raises(InputError, match="unknown tdex settings"):
         run_baseline("tdex", "peg_insertion", tmp_path / "a", settings={"steps": 3})
     (tmp_path / "done").mkdir()
@@ -279,8 +281,15 @@ def test_run_baseline_with_given_demos_trains_the_encoder_on_them(tmp_path):
     demos = [_demo(12, 40 + 60 * i, float(i), size=84, seed=i) for i in range(3)]
     for d in demos:
         d.image[:] = rng.integers(0, 255, d.image.shape, dtype=np.uint8)
-    res = run_baseline("tdex", "sponge_flipping", tmp_path / "run", quick=True, demos=demos, progress=False)
+    res = run_baseline("tdex", "sponge_flipping", tmp_path / "run", quick=True, demos=demos, progress=False,
+                       variation="physics")
     assert res["demos"] == 3 and res["demo_frames"] == 36 and res["episodes"] == 10
+    from tavi.tasks import make_task
+
+    # evaluated at the physics regime's conditions (placements a few millimetres from the nominal), not the full's
+    assert res["variation"] == "physics"
+    want = [c.placement.as_array()[:2] for c in make_task("sponge_flipping", variation="physics").eval_conditions()]
+    assert np.allclose([e["placement"][:2] for e in res["per_episode"]], want)
     assert not (tmp_path / "run" / "encoders" / "sponge_flipping" / "cache").exists()  # no task demos were made
     from tavi.encoders.encoder import load_encoder
 

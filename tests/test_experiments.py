@@ -35,7 +35,36 @@ def test_table1_grid_covers_the_existing_tasks_and_names_the_missing_ones():
     assert len(specs) == len(TASK_NAMES) * len(TABLE1_METHODS) * 2
     assert len({s.run_id for s in specs}) == len(specs)
     missing = set(PAPER["table1"]["tavi"]) - set(TASK_NAMES)
+    notes = [n for n in notes if "not in this simulation" in n]
     assert len(notes) == len(missing) and all(any(t in n for n in notes) for t in missing)
+
+
+def test_table1_runs_the_touch_learner_in_the_physics_regime_on_the_seeds_asked_for():
+    specs, notes = grid("table1", tasks=("sponge_flipping",), seeds=2, first_seed=8)
+    assert sorted({s.seed for s in specs}) == [8, 9]
+    assert {s.run_id.split("/")[-1] for s in specs} == {"seed_8", "seed_9"}
+    online = [s for s in specs if s.method not in ("tdex", "bet")]
+    assert {s.option("learner") for s in online} == {"touch_offset"}
+    assert {s.option("variation") for s in specs} == {"physics"}  # the offline baselines are evaluated alike
+    assert any("touch_offset" in n and "physics" in n for n in notes)
+    specs, _ = grid("table1", tasks=("sponge_flipping",), seeds=1, learner="two_level", variation="full")
+    assert {s.option("learner") for s in specs if s.method == "tavi"} == {"two_level"}
+    assert {s.option("variation") for s in specs} == {"full"}
+
+
+def test_other_experiments_take_the_learner_and_variation_only_when_given():
+    (spec, *_), _ = grid("frames", tasks=("peg_insertion",), seeds=1)
+    assert spec.option("learner") is None and spec.option("variation") is None
+    specs, _ = grid("frames", tasks=("peg_insertion",), seeds=1, learner="touch_offset", variation="physics")
+    assert all(s.option("learner") == "touch_offset" and s.option("variation") == "physics" for s in specs)
+
+
+def test_the_command_lines_choices_are_the_learners_and_regimes_that_exist():
+    from tavi.experiments.cli import LEARNERS, VARIATIONS
+    from tavi.learner.config import LEARNER_NAMES
+    from tavi.tasks import VARIATIONS as TASK_VARIATIONS
+
+    assert set(LEARNERS) == set(LEARNER_NAMES) and set(VARIATIONS) == set(TASK_VARIATIONS)
 
 
 def test_frames_grid_runs_all_frames_as_an_option():
@@ -50,10 +79,17 @@ def test_frames_grid_runs_all_frames_as_an_option():
     (("nope",), "unknown experiment"),
     (("table1", ("no_such_task",)), "unknown task"),
     (("table1", None, 0), "--seeds"),
+    (("table1", None, 1, -1), "--first-seed"),
 ])
 def test_bad_experiment_settings_are_clear_errors(args, words):
     with pytest.raises(ValueError, match=words):
         grid(*args)
+
+
+@pytest.mark.parametrize("options, words", [({"learner": "nope"}, "--learner"), ({"variation": "nope"}, "--variation")])
+def test_an_unknown_learner_or_regime_is_a_clear_error(options, words):
+    with pytest.raises(ValueError, match=words):
+        grid("table1", seeds=1, **options)
 
 
 def test_local_grid_writes_the_tables_and_skips_finished_runs(tmp_path):

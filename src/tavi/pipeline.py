@@ -206,7 +206,8 @@ def _run_offline(config: RunConfig) -> dict:
 
         demos = load_training_demos(cfg.demo, DemoRequirements.of_task(make_task(cfg.task), cfg.image_size))
     return run_baseline(cfg.method, cfg.task, config.out, seed=cfg.seed, quick=config.quick, demos=demos,
-                        overwrite=config.overwrite, progress=config.progress, camera_shift=cfg.camera_shift)
+                        overwrite=config.overwrite, progress=config.progress, camera_shift=cfg.camera_shift,
+                        variation=cfg.variation)
 
 
 def demo_actions(task: str, seed: int = 0) -> np.ndarray:

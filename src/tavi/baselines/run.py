@@ -94,7 +94,7 @@ def run_baseline(method: str, task: str, out: str | os.PathLike, seed: int = 0, 
                  demos: list | None = None, *, image_encoder: str | os.PathLike | None = None,
                  tactile: str = "sums", settings: dict | None = None, n_demos: int = N_EXTRA_DEMOS,
                  overwrite: bool = False, torch_threads: int = 1, progress: bool = True,
-                 camera_shift: str = "none") -> dict:
+                 camera_shift: str = "none", variation: str = "full") -> dict:
     """Fit an offline baseline on a task's demonstrations and evaluate it at the task's 10 evaluation placements.
 
     Args:
@@ -113,6 +113,8 @@ def run_baseline(method: str, task: str, out: str | os.PathLike, seed: int = 0, 
         n_demos: scripted demos besides the expert demo (when ``demos`` is None).
         camera_shift: the camera moved for the evaluation, not for the demos (paper Table IV;
             :func:`tavi.tasks.camera.parse_camera_shift`).
+        variation: the evaluation's regime, ``"full"`` or ``"physics"`` (:data:`tavi.tasks.VARIATIONS`); the
+            demos are the expert's at nominal physics either way.
         torch_threads: torch CPU threads for the whole run (0: leave torch's setting); one by default, as for
             ``tavi run`` (small networks on a busy CPU are many times slower with two threads).
 
@@ -124,7 +126,7 @@ def run_baseline(method: str, task: str, out: str | os.PathLike, seed: int = 0, 
     Returns:
         the contents of ``results.json``.
     """
-    from ..tasks import TASK_NAMES
+    from ..tasks import TASK_NAMES, VARIATIONS
     from .bet import BeTConfig
     from .tdex import TDexConfig
 
@@ -140,6 +142,8 @@ def run_baseline(method: str, task: str, out: str | os.PathLike, seed: int = 0, 
         parse_camera_shift(camera_shift)
     except ValueError as e:
         raise InputError(str(e)) from None
+    if variation not in VARIATIONS:
+        raise InputError(f"variation must be one of {', '.join(VARIATIONS)}, got {variation!r}")
     if not isinstance(n_demos, int) or n_demos < 0:
         raise InputError(f"n_demos must be an integer ≥ 0, got {n_demos!r}")
     if method == "tdex":
@@ -222,7 +226,7 @@ def run_baseline(method: str, task: str, out: str | os.PathLike, seed: int = 0, 
 
     t_eval = time.perf_counter()
     env = TaviEnv(task, image_size=image_size, render_image="image" in cfg.modalities, camera_shift=camera_shift,
-                  camera_seed=seed)
+                  camera_seed=seed, variation=variation)
     try:
         res, _ = evaluate(env, policy, placements="eval", seed=seed)
     finally:
@@ -231,6 +235,7 @@ def run_baseline(method: str, task: str, out: str | os.PathLike, seed: int = 0, 
 
     results = {
         "task": task, "method": method, "seed": seed, "quick": quick, "camera_shift": camera_shift,
+        "variation": variation,
         "success_rate": res.success_rate, "successes": res.successes, "episodes": res.episodes,
         "per_episode": res.per_episode, "wall_s": round(time.perf_counter() - t0, 1),
         "demo_s": round(t_demo, 1), "encoder_s": round(t_enc, 1), "fit_s": round(t_fit, 1), "eval_s": round(t_eval, 1),

@@ -7,6 +7,21 @@ import json
 
 from .specs import EXPERIMENTS
 
+#: ``tavi.learner.config.LEARNER_NAMES`` and ``tavi.tasks.VARIATIONS``, spelled out so that building the command
+#: line imports no simulation (a test checks they agree).
+LEARNERS = ("drqv2", "held_offset", "two_level", "touch_offset", "held_touch")
+VARIATIONS = ("full", "physics")
+
+
+def _natural(value: str) -> int:
+    try:
+        n = int(value)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a non-negative integer, got {value!r}") from None
+    if n < 0:
+        raise argparse.ArgumentTypeError(f"expected a non-negative integer, got {value!r}")
+    return n
+
 
 def _positive_int(value: str) -> int:
     try:
@@ -22,10 +37,11 @@ def cmd_experiment(args) -> int:
     from .grid import run_experiment
 
     tasks = tuple(t for t in args.tasks.split(",") if t) if args.tasks else None
+    given = {k: getattr(args, k) for k in ("learner", "variation") if getattr(args, k)}
     res = run_experiment(args.name, args.out or f"runs/experiments/{args.name}", tasks=tasks, seeds=args.seeds,
-                         quick=args.quick, address=args.address, workers=args.workers,
+                         first_seed=args.first_seed, quick=args.quick, address=args.address, workers=args.workers,
                          backend="local" if args.local else "ray", pretrained_weights=args.pretrained_weights,
-                         progress=not args.no_progress, **({"learner": args.learner} if args.learner else {}))
+                         progress=not args.no_progress, **given)
     print(json.dumps(res.to_dict(), indent=None if args.json else 2))
     return 1 if res.failed else 0
 
@@ -37,17 +53,22 @@ def add_experiment_commands(sub) -> None:
                                    "experiment resumes. Writes OUT/results.csv, table.md, plot.png, report.html.")
     p.add_argument("name", choices=tuple(EXPERIMENTS), help="table1 | encoders | frames | camera | objects")
     p.add_argument("--tasks", help="comma-separated tasks (default: the paper's tasks of the experiment that exist)")
-    p.add_argument("--seeds", type=_positive_int, default=3, help="seeds 0..N-1 per cell (default: %(default)s)")
+    p.add_argument("--seeds", type=_positive_int, default=3, help="N seeds per cell (default: %(default)s)")
+    p.add_argument("--first-seed", type=_natural, default=0,
+                   help="the cells' seeds are FIRST..FIRST+N-1 (default: %(default)s; e.g. seeds not used for tuning)")
     p.add_argument("--out", help="output directory (default: runs/experiments/NAME)")
     p.add_argument("--address", help="a Ray cluster to join (HEAD:6379); default: a local Ray instance")
     p.add_argument("--workers", type=_positive_int, help="local Ray: CPUs to use (default: all)")
     p.add_argument("--local", action="store_true", help="run in this process, one run after another (no Ray)")
     p.add_argument("--quick", action="store_true", help="every run at its --quick size")
     p.add_argument("--pretrained-weights", help="encoders: ImageNet ResNet-18 state_dict for the 'pretrained' row")
-    p.add_argument("--learner", choices=("drqv2", "two_level"),
-                   help="table1: the online methods' learner (default: two_level; the held-offset learner alone "
-                        "ignores the policy inputs, so AVI would equal TAVI); camera: TAVI's learner (default: "
-                        "tavi run's)")
+    p.add_argument("--learner", choices=LEARNERS,
+                   help="the online methods' learner (table1's default: touch_offset, one whose policy feels; the "
+                        "held-offset learner alone ignores the policy inputs, so AVI would equal TAVI; the other "
+                        "experiments' default: tavi run's)")
+    p.add_argument("--variation", choices=VARIATIONS,
+                   help="the hidden-physics regime (table1's default: physics, the paper-like one; the other "
+                        "experiments' default: tavi run's, full)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--json", action="store_true", help="print the summary on one line")
     p.set_defaults(func=cmd_experiment)

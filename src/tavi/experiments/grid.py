@@ -43,7 +43,8 @@ def run_spec(spec: RunSpec, run_dir: Path, quick: bool) -> dict:
     opts = dict(spec.options)
     train = replace(quick_train_config() if quick else TrainConfig(), task=spec.task, seed=spec.seed,
                     method=spec.method,
-                    **{k: opts[k] for k in ("episode_frames", "expert_frames", "learner", "object", "camera_shift") if k in opts})
+                    **{k: opts[k] for k in ("episode_frames", "expert_frames", "learner", "object", "camera_shift",
+                                             "variation") if k in opts})
     return run_main(RunConfig(train=train, out=str(run_dir), quick=quick, progress=False,
                               image_loss=opts.get("image_loss", "tavi"),
                               pretrained_weights=opts.get("pretrained_weights")))
@@ -98,28 +99,27 @@ def _start_ray(address: str | None, workers: int | None):
 
 
 def run_experiment(name: str, out: str | os.PathLike, tasks: tuple[str, ...] | None = None, seeds: int = 3,
-                   quick: bool = False, address: str | None = None, workers: int | None = None,
+                   first_seed: int = 0, quick: bool = False, address: str | None = None, workers: int | None = None,
                    backend: str = "ray", runner: Runner = run_spec, cpus_per_run: float = 1.0,
                    progress: bool = True, **options) -> ExperimentResult:
     """Run (or resume) the grid of experiment ``name`` into ``out``.
 
     Args:
         tasks: the tasks (default: those of the paper's experiment that exist here).
-        seeds: seeds ``0 .. seeds-1`` per cell.
+        seeds: how many seeds per cell: ``first_seed .. first_seed+seeds-1``.
         quick: every run at its ``--quick`` size.
         address: a Ray cluster to join (``ray start --head`` on one machine, ``ray start --address=HEAD:6379``
             on the others; then ``--address HEAD:6379``); default: a local Ray instance with ``workers`` CPUs.
         backend: ``"ray"``, or ``"local"`` (in this process, one run after another; no Ray needed).
         runner: what runs one spec (default :func:`run_spec`).
         progress: a bar of the finished runs on stderr (a terminal only).
-        options: experiment options (``pretrained_weights`` for the encoders experiment, ``learner`` for table1
-            and camera).
+        options: experiment options (``learner``, ``variation``, ``pretrained_weights``: :func:`~.specs.grid`).
     """
     if backend not in ("ray", "local"):
         raise ValueError(f"backend must be 'ray' or 'local', got {backend!r}")
     if workers is not None and workers < 1:
         raise ValueError(f"--workers must be at least 1, got {workers}")
-    specs, notes = grid(name, tasks, seeds, **options)
+    specs, notes = grid(name, tasks, seeds, first_seed=first_seed, **options)
     out = check_output_dir(out, existing_ok=True)
     out.mkdir(parents=True, exist_ok=True)
     result = ExperimentResult(out, specs, notes=notes)

@@ -89,50 +89,63 @@ class RunSpec:
         return dict(self.options).get(name, default)
 
 
-#: The online learner of Table I's online methods: one whose policy sees the policy inputs (the held-offset
-#: learner acts from the first image only, so AVI would equal TAVI with it).
-TABLE1_LEARNER = "two_level"
+#: The online learner of Table I's online methods: one whose policy sees the touch (the held-offset learner acts
+#: from the first image only, so AVI would equal TAVI with it); the one with which TAVI beats AVI here.
+TABLE1_LEARNER = "touch_offset"
+#: Table I's variation regime: the paper-like one, in which the finger residual does the correcting.
+TABLE1_VARIATION = "physics"
 
 
-def _table1(tasks, seeds, learner: str = TABLE1_LEARNER, **_) -> list[RunSpec]:
+def _table1(tasks, seeds, learner: str | None = None, variation: str | None = None, **_) -> list[RunSpec]:
+    common = (("variation", variation or TABLE1_VARIATION),)
+
     def opts(m):
-        return () if m in ("tdex", "bet") else (("learner", learner),)
+        return common if m in ("tdex", "bet") else (("learner", learner or TABLE1_LEARNER),) + common
     return [RunSpec("table1", t, m, m, s, opts(m)) for t in tasks for m in TABLE1_METHODS for s in seeds]
 
 
-def _encoders(tasks, seeds, pretrained_weights: str | None = None, **_) -> list[RunSpec]:
+def _given(**options) -> tuple[tuple[str, object], ...]:
+    """The run options given on the command line (``learner``, ``variation``), as a spec's ``options``."""
+    return tuple((k, v) for k, v in options.items() if v is not None)
+
+
+def _encoders(tasks, seeds, pretrained_weights: str | None = None, learner: str | None = None,
+              variation: str | None = None, **_) -> list[RunSpec]:
     specs = []
     for t in tasks:
         for e in ENCODERS:
             if e == "pretrained" and not pretrained_weights:
                 continue
             opts = (("image_loss", e),) + ((("pretrained_weights", pretrained_weights),) if e == "pretrained" else ())
+            opts += _given(learner=learner, variation=variation)
             specs += [RunSpec("encoders", t, "tavi", e, s, opts) for s in seeds]
     return specs
 
 
-def _frames(tasks, seeds, **_) -> list[RunSpec]:
-    return [RunSpec("frames", t, "tavi", v, s, opts) for t in tasks for s in seeds
+def _frames(tasks, seeds, learner: str | None = None, variation: str | None = None, **_) -> list[RunSpec]:
+    extra = _given(learner=learner, variation=variation)
+    return [RunSpec("frames", t, "tavi", v, s, opts + extra) for t in tasks for s in seeds
             for v, opts in (("last10_vs_last1", ()),
                             ("all_frames", (("episode_frames", None), ("expert_frames", None))))]
 
 
-def _objects(tasks, seeds, **_) -> list[RunSpec]:
+def _objects(tasks, seeds, learner: str | None = None, variation: str | None = None, **_) -> list[RunSpec]:
     """Every object of each task (the original first, then its new ones), TAVI with ``tavi run``'s default
     learner; each run trains and is evaluated on its object with the ORIGINAL object's expert demonstration (paper
     §IV-F). A task without object variants contributes its original object only."""
     from ..tasks import object_names
 
-    return [RunSpec("objects", t, "tavi", o, s, (("object", o),)) for t in tasks for o in object_names(t)
+    extra = _given(learner=learner, variation=variation)
+    return [RunSpec("objects", t, "tavi", o, s, (("object", o),) + extra) for t in tasks for o in object_names(t)
             for s in seeds]
 
 
-def _camera(tasks, seeds, learner: str | None = None, **_) -> list[RunSpec]:
+def _camera(tasks, seeds, learner: str | None = None, variation: str | None = None, **_) -> list[RunSpec]:
     """TAVI with the camera moved (:data:`tavi.tasks.camera.CAMERA_SHIFTS`; the demos stay from the calibrated
     view), one row per shift; ``learner``: the online learner (default: ``tavi run``'s)."""
     from ..tasks.camera import CAMERA_SHIFTS
 
-    extra = (("learner", learner),) if learner else ()
+    extra = _given(learner=learner, variation=variation)
     return [RunSpec("camera", t, "tavi", v, s, (("camera_shift", v),) + extra)
             for t in tasks for v in CAMERA_SHIFTS for s in seeds]
 
@@ -166,19 +179,35 @@ EXPERIMENTS: dict[str, Experiment] = {e.name: e for e in (
 )}
 
 
-def grid(name: str, tasks: tuple[str, ...] | None = None, seeds: int = 3, **options) -> tuple[list[RunSpec], list[str]]:
+def grid(name: str, tasks: tuple[str, ...] | None = None, seeds: int = 3, first_seed: int = 0,
+         **options) -> tuple[list[RunSpec], list[str]]:
     """The runs of experiment ``name`` on ``tasks`` (default: the paper's tasks of that experiment) and seeds
-    ``0..seeds-1``; returns ``(specs, notes)``, the notes naming the tasks left out because they do not exist here.
+    ``first_seed .. first_seed+seeds-1``; returns ``(specs, notes)``, the notes naming the tasks left out because
+    they do not exist here, and the learner and variation regime the runs use.
+
+    Options: ``learner`` (the online methods' learner; default Table I's :data:`TABLE1_LEARNER`, for the others
+    ``tavi run``'s), ``variation`` (``full`` or ``physics``; default Table I's :data:`TABLE1_VARIATION`, for the
+    others ``tavi run``'s), ``pretrained_weights`` (the encoders experiment).
 
     Raises:
-        ValueError: unknown experiment or task, ``seeds < 1``, or an experiment that cannot run here at all.
+        ValueError: unknown experiment, task, learner or variation, ``seeds < 1``, ``first_seed < 0``, or an
+            experiment that cannot run here at all.
     """
+    from ..learner.config import LEARNER_NAMES
+    from ..tasks import VARIATIONS
+
     from ..tasks import TASK_NAMES
 
     if name not in EXPERIMENTS:
         raise ValueError(f"unknown experiment {name!r}; known: {', '.join(EXPERIMENTS)}")
     if seeds < 1:
         raise ValueError(f"--seeds must be at least 1, got {seeds}")
+    if first_seed < 0:
+        raise ValueError(f"--first-seed must be at least 0, got {first_seed}")
+    if options.get("learner") is not None and options["learner"] not in LEARNER_NAMES:
+        raise ValueError(f"--learner: unknown learner {options['learner']!r}; known: {', '.join(LEARNER_NAMES)}")
+    if options.get("variation") is not None and options["variation"] not in VARIATIONS:
+        raise ValueError(f"--variation: expected one of {', '.join(VARIATIONS)}, got {options['variation']!r}")
     exp = EXPERIMENTS[name]
     wanted = tuple(tasks) if tasks else exp.tasks
     unknown = [t for t in wanted if t not in exp.tasks and t not in TASK_NAMES]
@@ -189,7 +218,12 @@ def grid(name: str, tasks: tuple[str, ...] | None = None, seeds: int = 3, **opti
     if not present:
         raise ValueError(f"experiment {name}: none of its tasks ({', '.join(wanted)}) exists in this simulation yet")
     try:
-        specs = exp.make(present, list(range(seeds)), **options)
+        specs = exp.make(present, list(range(first_seed, first_seed + seeds)), **options)
     except LookupError as e:
         raise ValueError(f"experiment {name} {e}") from None
+    online = [s for s in specs if s.method not in ("tdex", "bet")]
+    if online:
+        learners = sorted({str(s.option("learner", "tavi run's default")) for s in online})
+        variations = sorted({str(s.option("variation", "tavi run's default")) for s in specs})
+        notes.append(f"online methods' learner: {', '.join(learners)}; variation regime: {', '.join(variations)}")
     return specs, notes
