@@ -29,6 +29,12 @@ def fake_runner(spec, run_dir: Path, quick: bool) -> dict:
     return res
 
 
+def fake_preparer(key, shared_dir: Path, quick: bool) -> dict:
+    """Writes a stand-in encoder file (no simulation)."""
+    (shared_dir / "enc.pt").write_text(f"{key.task} {key.seed}")
+    return {"demo": str(shared_dir / "demos"), "image_encoder": str(shared_dir / "enc.pt")}
+
+
 def test_table1_grid_covers_the_existing_tasks_and_names_the_missing_ones():
     specs, notes = grid("table1", seeds=2)
     assert {s.task for s in specs} == set(TASK_NAMES)
@@ -100,7 +106,7 @@ def test_local_grid_writes_the_tables_and_skips_finished_runs(tmp_path):
         return fake_runner(spec, run_dir, quick)
 
     res = run_experiment("table1", tmp_path / "exp", tasks=("peg_insertion",), seeds=2, backend="local",
-                         runner=runner)
+                         runner=runner, preparer=fake_preparer)
     assert len(calls) == len(TABLE1_METHODS) * 2 and not res.failed and not res.skipped
     out = tmp_path / "exp"
     rows = list(csv.DictReader((out / "results.csv").open()))
@@ -109,8 +115,54 @@ def test_local_grid_writes_the_tables_and_skips_finished_runs(tmp_path):
     assert "| tavi | 8.5 ± 0.5 (2) · paper 8 |" in table  # seeds 0, 1: 8 and 9 of 10
     assert "paper 2" in table  # T-Dex on peg insertion
     assert (out / "plot.png").stat().st_size > 1000 and "plot.png" in (out / "report.html").read_text()
-    again = run_experiment("table1", out, tasks=("peg_insertion",), seeds=2, backend="local", runner=runner)
+    again = run_experiment("table1", out, tasks=("peg_insertion",), seeds=2, backend="local", runner=runner,
+                           preparer=fake_preparer)
     assert len(calls) == len(TABLE1_METHODS) * 2 and len(again.skipped) == len(calls)
+
+
+def test_the_runs_of_a_task_and_seed_share_one_encoder_made_once(tmp_path):
+    made, given = [], {}
+
+    def preparer(key, shared_dir, quick):
+        made.append((key.task, key.seed, key.image_loss))
+        return fake_preparer(key, shared_dir, quick)
+
+    def runner(spec, run_dir, quick):
+        given[spec.run_id] = (spec.option("demo"), spec.option("image_encoder"))
+        return fake_runner(spec, run_dir, quick)
+
+    res = run_experiment("table1", tmp_path, tasks=("peg_insertion",), seeds=2, backend="local", runner=runner,
+                         preparer=preparer)
+    assert sorted(made) == [("peg_insertion", 0, "tavi"), ("peg_insertion", 1, "tavi")] and not res.failed
+    for run_id, (demo, enc) in given.items():  # every method of a seed gets that seed's files
+        seed = run_id.rsplit("_", 1)[1]
+        assert enc == str(tmp_path / "shared" / "peg_insertion" / "tavi" / f"seed_{seed}" / "enc.pt")
+        assert Path(enc).read_text() == f"peg_insertion {seed}" and demo.endswith(f"seed_{seed}/demos")
+    for d in tmp_path.glob("peg_insertion/tdex/seed_*"):  # a rerun after deleting runs keeps the shared stage
+        (d / "results.json").unlink()
+    again = run_experiment("table1", tmp_path, tasks=("peg_insertion",), seeds=2, backend="local", runner=runner,
+                           preparer=preparer)
+    assert len(made) == 2 and len(again.ran) == 2
+    specs, _ = grid("encoders", tasks=("peg_insertion",), seeds=1)
+    made.clear()
+    run_experiment("encoders", tmp_path / "enc", tasks=("peg_insertion",), seeds=1, backend="local", runner=runner,
+                   preparer=preparer)
+    assert sorted(m[2] for m in made) == sorted(s.option("image_loss") for s in specs)  # one per image loss
+
+
+def test_a_failed_shared_stage_fails_its_runs_and_is_tried_again(tmp_path):
+    def broken(key, shared_dir, quick):
+        (shared_dir / "half").write_text("x")
+        raise RuntimeError("no disk")
+
+    res = run_experiment("table1", tmp_path, tasks=("peg_insertion",), seeds=1, backend="local",
+                         runner=fake_runner, preparer=broken)
+    assert len(res.failed) == len(TABLE1_METHODS) and all("no disk" in e for e in res.failed.values())
+    assert not list(tmp_path.glob("peg_insertion/*/seed_0/results.json"))
+    again = run_experiment("table1", tmp_path, tasks=("peg_insertion",), seeds=1, backend="local",
+                           runner=fake_runner, preparer=fake_preparer)
+    assert len(again.ran) == len(TABLE1_METHODS) and not again.failed
+    assert not (tmp_path / "shared" / "peg_insertion" / "tavi" / "seed_0" / "half").exists()
 
 
 def test_a_failed_run_is_reported_and_retried_next_time(tmp_path):
@@ -119,11 +171,12 @@ def test_a_failed_run_is_reported_and_retried_next_time(tmp_path):
             raise RuntimeError("out of luck")
         return fake_runner(spec, run_dir, quick)
 
-    res = run_experiment("table1", tmp_path, tasks=("peg_insertion",), seeds=1, backend="local", runner=flaky)
+    res = run_experiment("table1", tmp_path, tasks=("peg_insertion",), seeds=1, backend="local", runner=flaky,
+                         preparer=fake_preparer)
     assert list(res.failed) == ["peg_insertion/bet/seed_0"] and "out of luck" in res.failed["peg_insertion/bet/seed_0"]
     assert "failed" in (tmp_path / "report.html").read_text()
     again = run_experiment("table1", tmp_path, tasks=("peg_insertion",), seeds=1, backend="local",
-                           runner=fake_runner)
+                           runner=fake_runner, preparer=fake_preparer)
     assert again.ran == ["peg_insertion/bet/seed_0"] and not again.failed
 
 
@@ -131,7 +184,8 @@ def test_an_experiment_output_that_is_a_file_is_refused_before_any_run(tmp_path)
     f = tmp_path / "file"
     f.write_text("x")
     with pytest.raises(ValueError, match="not a directory"):
-        run_experiment("table1", f, tasks=("peg_insertion",), seeds=1, backend="local", runner=fake_runner)
+        run_experiment("table1", f, tasks=("peg_insertion",), seeds=1, backend="local", runner=fake_runner,
+                       preparer=fake_preparer)
 
 
 @pytest.mark.slow
@@ -145,7 +199,7 @@ def test_a_killed_experiment_resumes_without_rerunning_finished_runs(tmp_path):
             (run_dir / "results.json").write_text(json.dumps({{"success_rate": 0.5, "episodes": 10}}))
             return {{}}
         run_experiment("table1", {str(tmp_path)!r}, tasks=("peg_insertion",), seeds=1, backend="local",
-                       runner=runner)
+                       runner=runner, share_encoders=False)
     """)
     import tavi
 
@@ -159,7 +213,8 @@ def test_a_killed_experiment_resumes_without_rerunning_finished_runs(tmp_path):
     proc.wait(timeout=10)
     done_before = {p: p.stat().st_mtime_ns for p in tmp_path.glob("*/*/*/results.json")}
     assert 2 <= len(done_before) < len(TABLE1_METHODS)
-    res = run_experiment("table1", tmp_path, tasks=("peg_insertion",), seeds=1, backend="local", runner=fake_runner)
+    res = run_experiment("table1", tmp_path, tasks=("peg_insertion",), seeds=1, backend="local", runner=fake_runner,
+                         preparer=fake_preparer)
     assert len(res.skipped) == len(done_before) and len(res.ran) == len(TABLE1_METHODS) - len(done_before)
     assert all(p.stat().st_mtime_ns == t for p, t in done_before.items())
 
@@ -170,7 +225,7 @@ def test_the_grid_runs_on_two_local_ray_workers(tmp_path):
     ray.cloudpickle.register_pickle_by_value(sys.modules[__name__])
     try:
         res = run_experiment("frames", tmp_path, tasks=("peg_insertion", "sponge_flipping"), seeds=1, workers=2,
-                             runner=fake_runner)
+                             runner=fake_runner, preparer=fake_preparer)
     finally:
         ray.shutdown()
     assert len(res.ran) == 4 and not res.failed
@@ -182,7 +237,8 @@ def test_the_experiment_report_renders_in_a_real_browser(tmp_path):
     from browser_check import check_page, require_chromium, screenshot_is_blank
 
     require_chromium()
-    run_experiment("table1", tmp_path, tasks=("peg_insertion",), seeds=2, backend="local", runner=fake_runner)
+    run_experiment("table1", tmp_path, tasks=("peg_insertion",), seeds=2, backend="local", runner=fake_runner,
+                   preparer=fake_preparer)
     page = check_page(tmp_path / "report.html")
     assert page.console_errors == [] and page.failed_requests == []
     assert page.images and page.broken_media == []

@@ -15,6 +15,8 @@ def _main(*argv):
 
 def test_bad_settings_fail_before_anything_is_made(tmp_path, capsys):
     out = tmp_path / "run"
+    garbage = tmp_path / "garbage.pt"
+    garbage.write_bytes(b"not a torch file")
     for argv, msg in ((["--learner", "ppo"], "learner"),
                       (["--policy-inputs", "image", "smell"], "policy inputs"),
                       (["--arm-offset-window", "sometimes"], "arm-offset-window"),
@@ -26,7 +28,9 @@ def test_bad_settings_fail_before_anything_is_made(tmp_path, capsys):
                                                                               "is drqv2"),
                       (["--drqv2.nstep", "5"], "drqv2 setting, but the learner is held_offset"),
                       (["--residual-dims", "0", "4"], "no arm dims"),
-                      (["--method", "avi", "--policy-inputs", "tactile"], "no tactile policy input")):
+                      (["--method", "avi", "--policy-inputs", "tactile"], "no tactile policy input"),
+                      (["--image-encoder", str(tmp_path / "none.pt")], "encoder file not found"),
+                      (["--image-encoder", str(garbage)], "not an encoder file")):
         rc = _main("run", "--out", str(out), *argv)
         err = capsys.readouterr().err
         assert rc == 2, argv
@@ -65,6 +69,13 @@ def test_quick_run_records_method_learner_variation_and_inputs(tmp_path):
     _check_report_in_a_browser(tmp_path / "run" / "report.html")
     with pytest.raises(ValueError, match="exists and is not empty"):
         run_main(RunConfig(train=train, out=str(tmp_path / "run"), quick=True, progress=False))
+    # the same demonstrations and encoder given (as a grid of tavi experiment shares them): nothing is retrained
+    enc = tmp_path / "run" / "encoders" / "image_tavi.pt"
+    given = replace(train, demo=str(tmp_path / "run" / "demos"), image_encoder=str(enc))
+    again = run_main(RunConfig(train=given, out=str(tmp_path / "again"), quick=True, progress=False))
+    assert again["encoder_given"] and again["encoder"] == str(enc.resolve()) and not res["encoder_given"]
+    assert not (tmp_path / "again" / "encoders").exists() and not (tmp_path / "again" / "demos").exists()
+    assert again["encoder_s"] < 1 and again["episodes"] == 10
 
 
 def _check_report_in_a_browser(path):

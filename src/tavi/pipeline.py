@@ -32,7 +32,9 @@ class RunConfig:
     """``tavi run``: demonstration -> image encoder -> online training -> evaluation -> report, in ``out``.
 
     Attributes:
-        train: the training settings (``tavi run`` trains its own image encoder: no ``image_encoder``).
+        train: the training settings. ``train.image_encoder`` (``--image-encoder FILE``): an image encoder to use
+            instead of training one (e.g. one trained on the same demonstrations by another run: a grid of
+            ``tavi experiment`` shares one per task and seed); without it ``tavi run`` trains its own.
             ``train.demo`` (``--demo PATH``): the demonstration(s) everything is learnt from
             (:mod:`tavi.data.training`); without it the scripted expert's are recorded into ``out/demos`` (as
             ``tavi demo --extra N`` records them) and used exactly like given ones.
@@ -83,9 +85,7 @@ def run_main(config: RunConfig) -> dict:
     anything is written.
     """
     from .data import write_video
-    from .data.record import record_task_demos
     from .data.training import DemoRequirements, base_actions, load_training_demos
-    from .encoders.cli import train_command
     from .envs import make_env
     from .evaluation import OpenLoopPolicy, evaluate
     from .evaluation.report import write_report
@@ -100,8 +100,9 @@ def run_main(config: RunConfig) -> dict:
     if config.image_loss == "pretrained" and not (config.pretrained_weights
                                                   and Path(config.pretrained_weights).is_file()):
         raise InputError("image_loss pretrained needs --pretrained-weights FILE (an ImageNet ResNet-18 state_dict)")
+    given_encoder = None
     if cfg.image_encoder:
-        raise InputError("tavi run trains its own image encoder: give no image_encoder (use tavi train for that)")
+        given_encoder = _check_image_encoder(cfg.image_encoder, config.image_loss, cfg.image_size)
     if cfg.tactile_encoder and not Path(cfg.tactile_encoder).is_file():
         raise InputError(f"tactile_encoder: encoder file not found: {cfg.tactile_encoder}")
     task_obj = check_settings(cfg)
@@ -119,22 +120,20 @@ def run_main(config: RunConfig) -> dict:
         shutil.rmtree(out)
     out.mkdir(parents=True, exist_ok=True)
     task, seed = cfg.task, cfg.seed
-    enc_kwargs = dict(QUICK_ENCODER) if config.quick else {}
-    extra = enc_kwargs.pop("demos", EXTRA_DEMOS)
 
     # 1. the demonstrations: given, or the scripted expert's recorded into files, which are then the only source
     demo_path = Path(cfg.demo) if cfg.demo else out / DEMO_DIR
     if demos is None:
-        rec = record_task_demos(task, demo_path, extra=extra, seed=seed, image_size=cfg.image_size, video=True)
-        log.info("recorded %s demonstrations (original object) into %s: expert %d steps, success=%s", task,
-                 demo_path, rec["steps"], rec["success"])
-        demos = load_training_demos(demo_path, req)
+        demos = record_demos(task, demo_path, seed, config.quick, cfg.image_size, req)
     t_demo = time.perf_counter() - t0
 
-    # 2. the image encoder (TAVI loss) on the demonstrations' frames
-    enc = train_command(task, "image", config.image_loss, out=out / "encoders" / f"image_{config.image_loss}.pt",
-                        seed=seed, root=out / "encoders", progress=config.progress,
-                        weights=config.pretrained_weights, demo=demos, **enc_kwargs)
+    # 2. the image encoder (TAVI loss) on the demonstrations' frames, unless one is given
+    if given_encoder is None:
+        enc = train_image_encoder(task, demos, out / "encoders", seed, config.quick, config.image_loss,
+                                  config.pretrained_weights, config.progress)
+    else:
+        enc = {"path": given_encoder}
+        log.info("image encoder given: %s (not trained here)", given_encoder)
     t_enc = time.perf_counter() - t0
 
     # 3. online residual RL with the OT reward against the first demonstration
@@ -169,7 +168,8 @@ def run_main(config: RunConfig) -> dict:
         "demo": os.path.relpath(demo_path, out) if demo_path.resolve().is_relative_to(out.resolve())
         else str(demo_path.resolve()),
         "demos": len(demos), "demo_steps": len(base),
-        "encoder": os.path.relpath(enc["path"], out), "wall_s": round(wall, 1), "demo_s": round(t_demo, 1),
+        "encoder": os.path.relpath(enc["path"], out) if given_encoder is None else str(given_encoder),
+        "encoder_given": given_encoder is not None, "wall_s": round(wall, 1), "demo_s": round(t_demo, 1),
         "encoder_s": round(t_enc - t_demo, 1), "train_s": round(t_train, 1), "eval_s": round(t_eval, 1),
         "train_config": trainer.config.to_dict(),
         "per_episode": {"tavi": tavi_res.per_episode, "openloop": base_res.per_episode},
@@ -184,6 +184,57 @@ def run_main(config: RunConfig) -> dict:
     write_report(out, report, trainer.history, trainer.examples, video=videos[0] if videos else None,
                  final_frames=final_frames, expert_final=np.asarray(demos[0].image[-1]))
     return results
+
+
+def record_demos(task: str, demo_dir: Path, seed: int, quick: bool = False, image_size: int = 84,
+                 requirements=None) -> list:
+    """``tavi run``'s demonstrations without ``--demo``: the scripted expert's nominal one and
+    :data:`EXTRA_DEMOS` more (:data:`QUICK_ENCODER` ``["demos"]`` with ``quick``) recorded into ``demo_dir``, on the
+    task's original object; returns them as read back from the files (checked against ``requirements``, a
+    :class:`~tavi.data.training.DemoRequirements`; default: the task's)."""
+    from .data.record import record_task_demos
+    from .data.training import DemoRequirements, load_training_demos
+    from .tasks import make_task
+
+    extra = QUICK_ENCODER["demos"] if quick else EXTRA_DEMOS
+    rec = record_task_demos(task, demo_dir, extra=extra, seed=seed, image_size=image_size, video=True)
+    log.info("recorded %s demonstrations (original object) into %s: expert %d steps, success=%s", task, demo_dir,
+             rec["steps"], rec["success"])
+    return load_training_demos(demo_dir, requirements or DemoRequirements.of_task(make_task(task), image_size))
+
+
+def train_image_encoder(task: str, demos: list, root: Path, seed: int, quick: bool = False, image_loss: str = "tavi",
+                        pretrained_weights: str | None = None, progress: bool = False) -> dict:
+    """``tavi run``'s image encoder: ``image_loss`` on the frames of ``demos``, saved as
+    ``root/image_LOSS.pt`` (its TensorBoard logs below ``root``); returns :func:`~tavi.encoders.cli.train_command`'s
+    summary (``path``...)."""
+    from .encoders.cli import train_command
+
+    kwargs = {k: v for k, v in QUICK_ENCODER.items() if k != "demos"} if quick else {}
+    return train_command(task, "image", image_loss, out=Path(root) / f"image_{image_loss}.pt", seed=seed, root=root,
+                         progress=progress, weights=pretrained_weights, demo=demos, **kwargs)
+
+
+def _check_image_encoder(path: str, image_loss: str, image_size: int) -> Path:
+    """The absolute path of a given image encoder file, checked: an image encoder of ``image_loss`` for
+    ``image_size``² images (raises InputError naming the file and what it holds otherwise)."""
+    from .encoders.encoder import load_encoder
+
+    p = Path(path)
+    if not p.is_file():
+        raise InputError(f"image_encoder: encoder file not found: {path}")
+    try:
+        enc = load_encoder(p, device="cpu")
+    except Exception as e:
+        raise InputError(f"image_encoder: {path}: not an encoder file ({type(e).__name__}: {e})") from None
+    c = enc.config
+    if c.get("modality") != "image":
+        raise InputError(f"image_encoder: {path}: a {c.get('modality')} encoder, expected an image encoder")
+    if c.get("loss", image_loss) != image_loss:
+        raise InputError(f"image_encoder: {path}: trained with loss {c.get('loss')}, but image_loss is {image_loss}")
+    if int(c.get("image_size", image_size)) != image_size:
+        raise InputError(f"image_encoder: {path}: for {c.get('image_size')}² images, the run uses {image_size}²")
+    return p.resolve()
 
 
 def _run_offline(config: RunConfig) -> dict:
@@ -205,8 +256,12 @@ def _run_offline(config: RunConfig) -> dict:
         from .tasks import make_task
 
         demos = load_training_demos(cfg.demo, DemoRequirements.of_task(make_task(cfg.task), cfg.image_size))
+    encoder = None
+    if cfg.image_encoder:
+        encoder = _check_image_encoder(cfg.image_encoder, "tavi", cfg.image_size)
     return run_baseline(cfg.method, cfg.task, config.out, seed=cfg.seed, quick=config.quick, demos=demos,
-                        overwrite=config.overwrite, progress=config.progress, camera_shift=cfg.camera_shift,
+                        image_encoder=encoder, overwrite=config.overwrite, progress=config.progress,
+                        camera_shift=cfg.camera_shift,
                         variation=cfg.variation)
 
 

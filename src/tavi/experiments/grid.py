@@ -6,6 +6,12 @@ once. A run is finished when its ``results.json`` exists: those are skipped, so 
 resumes where it stopped (a run that was cut off mid-way is started again from scratch). After every finished run
 the experiment's ``results.csv``, ``table.md``, ``plot.png`` and ``report.html`` are rewritten from all the runs'
 ``results.json`` files.
+
+The runs of one task and seed share their demonstrations and image encoder (``share_encoders``): every method of
+``tavi run`` would record the same demonstrations and train the same encoder from the same seed, so one Ray task
+per (task, seed, image loss) makes them once into ``OUT/shared/TASK/LOSS/seed_S/`` (finished when its
+``shared.json`` exists), and that cell's runs start when it is done, each given the demonstrations and the encoder
+(``tavi run --demo DIR --image-encoder FILE``).
 """
 
 from __future__ import annotations
@@ -28,8 +34,62 @@ log = logging.getLogger(__name__)
 
 RESULTS = "results.json"
 
+SHARED = "shared.json"
+
 #: (spec, run_dir, quick) -> the run's results dict (it writes ``run_dir/results.json`` itself).
 Runner = Callable[[RunSpec, Path, bool], dict]
+
+
+@dataclass(frozen=True)
+class SharedKey:
+    """What the runs of a grid share: the demonstrations and image encoder of one task, seed and image loss."""
+
+    task: str
+    seed: int
+    image_loss: str = "tavi"
+    pretrained_weights: str | None = None
+
+    @classmethod
+    def of(cls, spec: RunSpec) -> "SharedKey":
+        return cls(spec.task, spec.seed, str(spec.option("image_loss", "tavi")), spec.option("pretrained_weights"))
+
+    @property
+    def dir_id(self) -> str:
+        """Its directory below the experiment's output: ``shared/TASK/LOSS/seed_S``."""
+        return f"shared/{self.task}/{self.image_loss}/seed_{self.seed}"
+
+
+#: (key, shared_dir, quick) -> the run options it made: ``{"demo": DIR, "image_encoder": FILE}``.
+Preparer = Callable[[SharedKey, Path, bool], dict]
+
+
+def prepare_shared(key: SharedKey, shared_dir: Path, quick: bool) -> dict:
+    """The demonstrations and image encoder of ``key``, made as ``tavi run`` makes them
+    (:func:`tavi.pipeline.record_demos`, :func:`tavi.pipeline.train_image_encoder`), into ``shared_dir``."""
+    from ..pipeline import record_demos, train_image_encoder
+
+    demos = record_demos(key.task, shared_dir / "demos", key.seed, quick)
+    enc = train_image_encoder(key.task, demos, shared_dir / "encoders", key.seed, quick, key.image_loss,
+                              key.pretrained_weights)
+    return {"demo": str((shared_dir / "demos").resolve()), "image_encoder": str(Path(enc["path"]).resolve())}
+
+
+def _prepare_one(key: SharedKey, shared_dir: str, quick: bool, preparer: Preparer) -> dict:
+    """Body of one shared-stage task: the key's files (made again if a previous try was cut off)."""
+    path = Path(shared_dir)
+    if (path / SHARED).is_file():
+        return {"status": "done", "options": json.loads((path / SHARED).read_text())}
+    if path.exists():
+        shutil.rmtree(path)
+    path.mkdir(parents=True)
+    try:
+        options = preparer(key, path, quick)
+    except Exception as e:  # its runs fail with this reason, and it is tried again next time
+        return {"status": "failed", "error": f"shared demos and encoder ({key.dir_id}): {type(e).__name__}: {e}",
+                "traceback": traceback.format_exc()}
+    with atomic_file(path / SHARED) as tmp:
+        tmp.write_text(json.dumps(options, indent=2) + "\n")
+    return {"status": "done", "options": options}
 
 
 def run_spec(spec: RunSpec, run_dir: Path, quick: bool) -> dict:
@@ -44,14 +104,21 @@ def run_spec(spec: RunSpec, run_dir: Path, quick: bool) -> dict:
     train = replace(quick_train_config() if quick else TrainConfig(), task=spec.task, seed=spec.seed,
                     method=spec.method,
                     **{k: opts[k] for k in ("episode_frames", "expert_frames", "learner", "object", "camera_shift",
-                                             "variation") if k in opts})
+                                             "variation", "demo", "image_encoder") if k in opts})
     return run_main(RunConfig(train=train, out=str(run_dir), quick=quick, progress=False,
                               image_loss=opts.get("image_loss", "tavi"),
                               pretrained_weights=opts.get("pretrained_weights")))
 
 
-def _run_one(spec: RunSpec, run_dir: str, quick: bool, runner: Runner) -> dict:
-    """Body of one grid task (in a Ray worker or in-process): a fresh run directory, the run, its results."""
+def _run_one(spec: RunSpec, run_dir: str, quick: bool, runner: Runner, shared: dict | None = None) -> dict:
+    """Body of one grid task (in a Ray worker or in-process): a fresh run directory, the run, its results;
+    ``shared``: the outcome of its shared stage (:func:`_prepare_one`), whose options the run is given."""
+    from dataclasses import replace
+
+    if shared is not None:
+        if shared["status"] != "done":
+            return {"status": "failed", "error": shared["error"], "traceback": shared.get("traceback", "")}
+        spec = replace(spec, options=spec.options + tuple(sorted(shared["options"].items())))
     path = Path(run_dir)
     if path.exists():  # a run cut off mid-way: start it again
         shutil.rmtree(path)
@@ -101,7 +168,8 @@ def _start_ray(address: str | None, workers: int | None):
 def run_experiment(name: str, out: str | os.PathLike, tasks: tuple[str, ...] | None = None, seeds: int = 3,
                    first_seed: int = 0, quick: bool = False, address: str | None = None, workers: int | None = None,
                    backend: str = "ray", runner: Runner = run_spec, cpus_per_run: float = 1.0,
-                   progress: bool = True, **options) -> ExperimentResult:
+                   progress: bool = True, share_encoders: bool = True, preparer: Preparer = prepare_shared,
+                   **options) -> ExperimentResult:
     """Run (or resume) the grid of experiment ``name`` into ``out``.
 
     Args:
@@ -113,6 +181,9 @@ def run_experiment(name: str, out: str | os.PathLike, tasks: tuple[str, ...] | N
         backend: ``"ray"``, or ``"local"`` (in this process, one run after another; no Ray needed).
         runner: what runs one spec (default :func:`run_spec`).
         progress: a bar of the finished runs on stderr (a terminal only).
+        share_encoders: one set of demonstrations and image encoder per (task, seed, image loss), made by
+            ``preparer`` (default :func:`prepare_shared`) before that cell's runs, which are given them; False:
+            every run makes its own, as a lone ``tavi run`` does.
         options: experiment options (``learner``, ``variation``, ``pretrained_weights``: :func:`~.specs.grid`).
     """
     if backend not in ("ray", "local"):
@@ -148,13 +219,22 @@ def run_experiment(name: str, out: str | os.PathLike, tasks: tuple[str, ...] | N
                         outcome.get("traceback", ""))
         write_experiment_outputs(out, name, specs, notes, failed=result.failed)
 
+    keys = sorted({SharedKey.of(s) for s in pending}, key=lambda k: k.dir_id) if share_encoders else []
+    if keys:
+        log.info("experiment %s: %d shared sets of demonstrations and image encoder (%s)", name, len(keys),
+                 ", ".join(k.dir_id for k in keys))
     if pending and backend == "local":
+        shared = {k: _prepare_one(k, str(out / k.dir_id), quick, preparer) for k in keys}
         for s in pending:
-            finished(s, _run_one(s, str(out / s.run_id), quick, runner))
+            finished(s, _run_one(s, str(out / s.run_id), quick, runner, shared.get(SharedKey.of(s))))
     elif pending:
         ray = _start_ray(address, workers)
+        prepare = ray.remote(num_cpus=cpus_per_run, max_retries=0)(_prepare_one)
+        # a run's task takes its cell's shared stage as an argument: Ray starts it once that stage is done
+        shared = {k: prepare.remote(k, str(out / k.dir_id), quick, preparer) for k in keys}
         remote = ray.remote(num_cpus=cpus_per_run, max_retries=0)(_run_one)
-        futures = {remote.remote(s, str(out / s.run_id), quick, runner): s for s in pending}
+        futures = {remote.remote(s, str(out / s.run_id), quick, runner, shared.get(SharedKey.of(s))): s
+                   for s in pending}
         while futures:
             done, _ = ray.wait(list(futures), num_returns=1)
             for f in done:
