@@ -92,7 +92,15 @@ def test_bad_experiment_settings_are_clear_errors(args, words):
         grid(*args)
 
 
-@pytest.mark.parametrize("options, words", [({"learner": "nope"}, "--learner"), ({"variation": "nope"}, "--variation")])
+def test_table1_runs_a_subset_of_its_methods_when_asked():
+    specs, _ = grid("table1", tasks=("peg_insertion",), seeds=1, methods=("tavi", "avi"))
+    assert [s.method for s in specs] == ["avi", "tavi"]  # Table I's order
+    with pytest.raises(ValueError, match="only table1"):
+        grid("frames", seeds=1, methods=("tavi",))
+
+
+@pytest.mark.parametrize("options, words", [({"learner": "nope"}, "--learner"), ({"variation": "nope"}, "--variation"),
+                                            ({"methods": ("tavi", "ppo")}, "unknown method")])
 def test_an_unknown_learner_or_regime_is_a_clear_error(options, words):
     with pytest.raises(ValueError, match=words):
         grid("table1", seeds=1, **options)

@@ -38,6 +38,8 @@ def cmd_experiment(args) -> int:
 
     tasks = tuple(t for t in args.tasks.split(",") if t) if args.tasks else None
     given = {k: getattr(args, k) for k in ("learner", "variation") if getattr(args, k)}
+    if args.methods:
+        given["methods"] = tuple(m for m in args.methods.split(",") if m)
     res = run_experiment(args.name, args.out or f"runs/experiments/{args.name}", tasks=tasks, seeds=args.seeds,
                          first_seed=args.first_seed, quick=args.quick, address=args.address, workers=args.workers,
                          backend="local" if args.local else "ray", pretrained_weights=args.pretrained_weights,
@@ -53,6 +55,8 @@ def add_experiment_commands(sub) -> None:
                                    "experiment resumes. Writes OUT/results.csv, table.md, plot.png, report.html.")
     p.add_argument("name", choices=tuple(EXPERIMENTS), help="table1 | encoders | frames | camera | objects")
     p.add_argument("--tasks", help="comma-separated tasks (default: the paper's tasks of the experiment that exist)")
+    p.add_argument("--methods", help="table1: comma-separated methods to run (default: all six); the others can run "
+                                     "later into the same --out, the finished runs are skipped")
     p.add_argument("--seeds", type=_positive_int, default=3, help="N seeds per cell (default: %(default)s)")
     p.add_argument("--first-seed", type=_natural, default=0,
                    help="the cells' seeds are FIRST..FIRST+N-1 (default: %(default)s; e.g. seeds not used for tuning)")

@@ -96,12 +96,18 @@ TABLE1_LEARNER = "touch_offset"
 TABLE1_VARIATION = "physics"
 
 
-def _table1(tasks, seeds, learner: str | None = None, variation: str | None = None, **_) -> list[RunSpec]:
+def _table1(tasks, seeds, learner: str | None = None, variation: str | None = None,
+            methods: tuple[str, ...] | None = None, **_) -> list[RunSpec]:
+    """Every method of Table I (or of ``methods``, in Table I's order) on every task and seed."""
+    unknown = sorted(set(methods or ()) - set(TABLE1_METHODS))
+    if unknown:
+        raise ValueError(f"--methods: unknown method(s) {', '.join(unknown)}; Table I's: {', '.join(TABLE1_METHODS)}")
     common = (("variation", variation or TABLE1_VARIATION),)
 
     def opts(m):
         return common if m in ("tdex", "bet") else (("learner", learner or TABLE1_LEARNER),) + common
-    return [RunSpec("table1", t, m, m, s, opts(m)) for t in tasks for m in TABLE1_METHODS for s in seeds]
+    chosen = [m for m in TABLE1_METHODS if not methods or m in methods]
+    return [RunSpec("table1", t, m, m, s, opts(m)) for t in tasks for m in chosen for s in seeds]
 
 
 def _given(**options) -> tuple[tuple[str, object], ...]:
@@ -185,7 +191,7 @@ def grid(name: str, tasks: tuple[str, ...] | None = None, seeds: int = 3, first_
     ``first_seed .. first_seed+seeds-1``; returns ``(specs, notes)``, the notes naming the tasks left out because
     they do not exist here, and the learner and variation regime the runs use.
 
-    Options: ``learner`` (the online methods' learner; default Table I's :data:`TABLE1_LEARNER`, for the others
+    Options: ``methods`` (table1: a subset of its methods), ``learner`` (the online methods' learner; default Table I's :data:`TABLE1_LEARNER`, for the others
     ``tavi run``'s), ``variation`` (``full`` or ``physics``; default Table I's :data:`TABLE1_VARIATION`, for the
     others ``tavi run``'s), ``pretrained_weights`` (the encoders experiment).
 
@@ -217,6 +223,8 @@ def grid(name: str, tasks: tuple[str, ...] | None = None, seeds: int = 3, first_
     notes = [f"{t}: not in this simulation yet, left out of the grid" for t in wanted if t not in TASK_NAMES]
     if not present:
         raise ValueError(f"experiment {name}: none of its tasks ({', '.join(wanted)}) exists in this simulation yet")
+    if options.get("methods") is not None and name != "table1":
+        raise ValueError(f"--methods: only table1 has methods to choose from, not {name}")
     try:
         specs = exp.make(present, list(range(first_seed, first_seed + seeds)), **options)
     except LookupError as e:
