@@ -120,7 +120,7 @@ def test_local_grid_writes_the_tables_and_skips_finished_runs(tmp_path):
     rows = list(csv.DictReader((out / "results.csv").open()))
     assert len(rows) == len(calls) and {r["status"] for r in rows} == {"done"}
     table = (out / "table.md").read_text()
-    assert "| tavi | 8.5 ± 0.5 (2) · paper 8 |" in table  # seeds 0, 1: 8 and 9 of 10
+    assert "| tavi | 8.5 ± 0.7 (2) · paper 8 |" in table  # seeds 0, 1: 8 and 9 of 10 (sample std)
     assert "paper 2" in table  # T-Dex on peg insertion
     assert (out / "plot.png").stat().st_size > 1000 and "plot.png" in (out / "report.html").read_text()
     again = run_experiment("table1", out, tasks=("peg_insertion",), seeds=2, backend="local", runner=runner,

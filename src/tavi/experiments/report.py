@@ -56,10 +56,15 @@ def summarise(rows: list[dict]) -> tuple[list[str], list[str], dict[tuple[str, s
     return variants, tasks, cells
 
 
+def sample_std(values) -> float:
+    """The sample standard deviation (n − 1 in the denominator) of ``values``; 0 for fewer than two."""
+    return float(np.std(values, ddof=1)) if len(values) > 1 else 0.0
+
+
 def _cell(values: list[float] | None) -> str:
     if not values:
         return "—"
-    return f"{np.mean(values):.1f} ± {np.std(values):.1f} ({len(values)})"
+    return f"{np.mean(values):.1f} ± {sample_std(values):.1f} ({len(values)})"
 
 
 def markdown_table(name: str, rows: list[dict]) -> str:
@@ -91,7 +96,7 @@ def _plot(path: Path, name: str, rows: list[dict]) -> bool:
     x = np.arange(len(tasks))
     for i, v in enumerate(variants):
         means = [np.mean(cells[(v, t)]) if (v, t) in cells else 0.0 for t in tasks]
-        stds = [np.std(cells[(v, t)]) if (v, t) in cells else 0.0 for t in tasks]
+        stds = [sample_std(cells[(v, t)]) if (v, t) in cells else 0.0 for t in tasks]
         ax.bar(x + (i - (len(variants) - 1) / 2) * width, means, width, yerr=stds, label=v, capsize=2)
     ax.set_xticks(x, [t.replace("_", " ") for t in tasks])
     ax.set_ylim(0, 10)
@@ -131,7 +136,7 @@ def _html(name: str, rows: list[dict], notes: list[str], has_plot: bool, failed:
 <style>body{{font-family:sans-serif;margin:2em;max-width:70em}}table{{border-collapse:collapse}}
 td,th{{border:1px solid #bbb;padding:4px 8px;text-align:center}}small{{color:#666}}</style></head>
 <body><h1>{esc(title)}</h1>
-<p>Successes of 10 at the task's 10 evaluation conditions, mean ± std over seeds (number of seeds), the paper's
+<p>Successes of 10 at the task's 10 evaluation conditions, mean ± sample std over seeds (number of seeds), the paper's
 result below each.</p>
 <table><tr><th></th>{head}</tr>{''.join(body)}</table>
 {'<p><img src="plot.png" alt="success per method and task"></p>' if has_plot else ''}
@@ -154,7 +159,7 @@ def write_experiment_outputs(out: Path, name: str, specs: list[RunSpec], notes: 
     with atomic_file(out / "results.csv") as tmp:
         tmp.write_text(buf.getvalue())
     title = EXPERIMENTS[name].title if name in EXPERIMENTS else name
-    md = f"# {title}\n\nSuccesses of 10, mean ± std over seeds (seeds), the paper's beside.\n\n" \
+    md = f"# {title}\n\nSuccesses of 10, mean ± sample std over seeds (seeds), the paper's beside.\n\n" \
          + markdown_table(name, rows) + "\n" + "".join(f"\n* {n}" for n in notes) + ("\n" if notes else "")
     with atomic_file(out / "table.md") as tmp:
         tmp.write_text(md)
