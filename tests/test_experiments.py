@@ -29,6 +29,13 @@ def fake_runner(spec, run_dir: Path, quick: bool) -> dict:
     return res
 
 
+def niceness_runner(spec, run_dir: Path, quick: bool) -> dict:
+    """:func:`fake_runner`, recording the worker process's niceness in its results.json."""
+    res = {**fake_runner(spec, run_dir, quick), "nice": os.nice(0)}
+    (run_dir / "results.json").write_text(json.dumps(res))
+    return res
+
+
 def fake_preparer(key, shared_dir: Path, quick: bool) -> dict:
     """Writes a stand-in encoder file (no simulation)."""
     (shared_dir / "enc.pt").write_text(f"{key.task} {key.seed}")
@@ -233,10 +240,12 @@ def test_the_grid_runs_on_two_local_ray_workers(tmp_path):
     ray.cloudpickle.register_pickle_by_value(sys.modules[__name__])
     try:
         res = run_experiment("frames", tmp_path, tasks=("peg_insertion", "sponge_flipping"), seeds=1, workers=2,
-                             runner=fake_runner, preparer=fake_preparer)
+                             runner=niceness_runner, preparer=fake_preparer)
     finally:
         ray.shutdown()
     assert len(res.ran) == 4 and not res.failed
+    # the workers run at this process's priority (Ray's default would lower it by 15)
+    assert {json.loads(p.read_text())["nice"] for p in tmp_path.glob("*/*/seed_0/results.json")} == {os.nice(0)}
     rows = list(csv.DictReader((tmp_path / "results.csv").open()))
     assert {r["status"] for r in rows} == {"done"}
 

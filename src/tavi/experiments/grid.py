@@ -161,7 +161,10 @@ def _start_ray(address: str | None, workers: int | None):
     else:  # local workers import the same tavi as this process (an installed one or a checkout's src/)
         src = str(Path(__file__).resolve().parents[2])
         path = os.pathsep.join(p for p in (src, os.environ.get("PYTHONPATH", "")) if p)
-        ray.init(num_cpus=workers or os.cpu_count() or 1, runtime_env={"env_vars": {"PYTHONPATH": path}}, **kwargs)
+        # the runs are the work, not background jobs: Ray's workers at this process's priority (Ray's default
+        # lowers them by 15, so other jobs on a shared machine starve them)
+        ray.init(num_cpus=workers or os.cpu_count() or 1, runtime_env={"env_vars": {"PYTHONPATH": path}},
+                 _system_config={"worker_niceness": 0}, **kwargs)
     return ray
 
 
