@@ -763,7 +763,7 @@ def test_sigint_to_a_running_eval_exits_130_and_writes_nothing(tmp_path):
     out = tmp_path / "res.json"
     env = {**os.environ, "PYTHONPATH": str(ROOT / "src")}
     proc = subprocess.Popen([sys.executable, "-m", "tavi", "eval", "--policy", "expert", "--task", "peg_insertion",
-                             "--placements", "random", "--episodes", "50", "--out", str(out), "-v"],
+                             "--placements", "random", "--episodes", "500", "--out", str(out), "-v"],
                             env=env, stderr=subprocess.PIPE, stdout=subprocess.PIPE, text=True, cwd=tmp_path)
     lines, deadline = [], time.monotonic() + 240
     sel = selectors.DefaultSelector()

@@ -26,7 +26,7 @@ def test_one_run_per_method_split_into_stages_and_resumed(monkeypatch, tmp_path)
     _fake_runs(monkeypatch, calls)
     res = method_cost("peg_insertion", tmp_path / "c", quick=True)
     assert [c[0] for c in calls] == list(TABLE1_METHODS) and all(c[2] for c in calls)
-    assert {c[3] for c in calls if c[0] not in ("tdex", "bet")} == {"two_level"}  # Table I's learner
+    assert {c[3] for c in calls if c[0] not in ("tdex", "bet")} == {"touch_offset"}  # Table I's learner
     rows = {r["method"]: r for r in res["rows"]}
     assert rows["bet"]["train_s"] == 4.0 and rows["bet"]["other_s"] == 0.0
     assert rows["tavi"]["train_s"] == 3.5 and rows["tavi"]["other_s"] == 0.5

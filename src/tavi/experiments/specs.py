@@ -230,7 +230,7 @@ def grid(name: str, tasks: tuple[str, ...] | None = None, seeds: int = 3, first_
     except LookupError as e:
         raise ValueError(f"experiment {name} {e}") from None
     online = [s for s in specs if s.method not in ("tdex", "bet")]
-    if online:
+    if online and any(s.option("learner") or s.option("variation") for s in specs):
         learners = sorted({str(s.option("learner", "tavi run's default")) for s in online})
         variations = sorted({str(s.option("variation", "tavi run's default")) for s in specs})
         notes.append(f"online methods' learner: {', '.join(learners)}; variation regime: {', '.join(variations)}")
