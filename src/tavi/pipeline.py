@@ -218,15 +218,15 @@ def train_image_encoder(task: str, demos: list, root: Path, seed: int, quick: bo
 def _check_image_encoder(path: str, image_loss: str, image_size: int) -> Path:
     """The absolute path of a given image encoder file, checked: an image encoder of ``image_loss`` for
     ``image_size``² images (raises InputError naming the file and what it holds otherwise)."""
-    from .encoders.encoder import load_encoder
+    from .encoders.encoder import EncoderFileError, load_encoder
 
     p = Path(path)
     if not p.is_file():
         raise InputError(f"image_encoder: encoder file not found: {path}")
     try:
         enc = load_encoder(p, device="cpu")
-    except Exception as e:
-        raise InputError(f"image_encoder: {path}: not an encoder file ({type(e).__name__}: {e})") from None
+    except EncoderFileError as e:
+        raise InputError(f"image_encoder: not an encoder file: {e}") from None
     c = enc.config
     if c.get("modality") != "image":
         raise InputError(f"image_encoder: {path}: a {c.get('modality')} encoder, expected an image encoder")

@@ -3,8 +3,9 @@
     python -m tavi.bench.method_cost --task peg_insertion --out DIR [--quick] [--methods tavi,bet] [--seed 0]
         [--json]
 
-Each method is run exactly as ``tavi experiment table1`` runs it (:func:`tavi.experiments.grid.run_spec`: the
-online methods with the table's learner, ``tdex``/``bet`` offline), one after another in this process, each into
+Each method is run as ``tavi experiment table1`` runs it (:func:`tavi.experiments.grid.run_spec`: the table's
+learner and regime, ``tdex``/``bet`` offline) but standalone, training its own image encoder (a grid trains one per
+task and seed and shares it), one after another in this process, each into
 ``DIR/METHOD``; a method whose ``results.json`` is already there is read, not run again (so a killed benchmark
 resumes). From each run's ``results.json``: ``demo_s`` (recording the demos), ``encoder_s`` (the image encoder),
 ``train_s`` (online training; ``fit_s`` for the offline baselines), ``eval_s`` (the evaluation at the 10

@@ -2,35 +2,15 @@
 
 from __future__ import annotations
 
-import argparse
 import json
 
+from .. import argtypes as at
 from .specs import EXPERIMENTS
 
 #: ``tavi.learner.config.LEARNER_NAMES`` and ``tavi.tasks.VARIATIONS``, spelled out so that building the command
 #: line imports no simulation (a test checks they agree).
 LEARNERS = ("drqv2", "held_offset", "two_level", "touch_offset", "held_touch")
 VARIATIONS = ("full", "physics")
-
-
-def _natural(value: str) -> int:
-    try:
-        n = int(value)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a non-negative integer, got {value!r}") from None
-    if n < 0:
-        raise argparse.ArgumentTypeError(f"expected a non-negative integer, got {value!r}")
-    return n
-
-
-def _positive_int(value: str) -> int:
-    try:
-        n = int(value)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {value!r}") from None
-    if n < 1:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {value!r}")
-    return n
 
 
 def cmd_experiment(args) -> int:
@@ -57,12 +37,12 @@ def add_experiment_commands(sub) -> None:
     p.add_argument("--tasks", help="comma-separated tasks (default: the paper's tasks of the experiment that exist)")
     p.add_argument("--methods", help="table1: comma-separated methods to run (default: all six); the others can run "
                                      "later into the same --out, the finished runs are skipped")
-    p.add_argument("--seeds", type=_positive_int, default=3, help="N seeds per cell (default: %(default)s)")
-    p.add_argument("--first-seed", type=_natural, default=0,
+    p.add_argument("--seeds", type=at.int_at_least(1), default=3, help="N seeds per cell (default: %(default)s)")
+    p.add_argument("--first-seed", type=at.int_at_least(0), default=0,
                    help="the cells' seeds are FIRST..FIRST+N-1 (default: %(default)s; e.g. seeds not used for tuning)")
     p.add_argument("--out", help="output directory (default: runs/experiments/NAME)")
     p.add_argument("--address", help="a Ray cluster to join (HEAD:6379); default: a local Ray instance")
-    p.add_argument("--workers", type=_positive_int, help="local Ray: CPUs to use (default: all)")
+    p.add_argument("--workers", type=at.int_at_least(1), help="local Ray: CPUs to use (default: all)")
     p.add_argument("--local", action="store_true", help="run in this process, one run after another (no Ray)")
     p.add_argument("--quick", action="store_true", help="every run at its --quick size")
     p.add_argument("--pretrained-weights", help="encoders: ImageNet ResNet-18 state_dict for the 'pretrained' row")

@@ -22,7 +22,7 @@ import os
 import shutil
 import time
 import traceback
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Callable
 
@@ -95,7 +95,6 @@ def _prepare_one(key: SharedKey, shared_dir: str, quick: bool, preparer: Prepare
 def run_spec(spec: RunSpec, run_dir: Path, quick: bool) -> dict:
     """Run one spec as ``tavi run`` would (``tavi run --method M --seed S [--quick]`` and the spec's options):
     ``tdex``/``bet`` fit offline on the demos, every other method is the TAVI pipeline with the method's inputs."""
-    from dataclasses import replace
 
     from ..learner.config import TrainConfig
     from ..pipeline import RunConfig, quick_train_config, run_main
@@ -113,8 +112,6 @@ def run_spec(spec: RunSpec, run_dir: Path, quick: bool) -> dict:
 def _run_one(spec: RunSpec, run_dir: str, quick: bool, runner: Runner, shared: dict | None = None) -> dict:
     """Body of one grid task (in a Ray worker or in-process): a fresh run directory, the run, its results;
     ``shared``: the outcome of its shared stage (:func:`_prepare_one`), whose options the run is given."""
-    from dataclasses import replace
-
     if shared is not None:
         if shared["status"] != "done":
             return {"status": "failed", "error": shared["error"], "traceback": shared.get("traceback", "")}

@@ -191,8 +191,8 @@ def grid(name: str, tasks: tuple[str, ...] | None = None, seeds: int = 3, first_
     ``first_seed .. first_seed+seeds-1``; returns ``(specs, notes)``, the notes naming the tasks left out because
     they do not exist here, and the learner and variation regime the runs use.
 
-    Options: ``methods`` (table1: a subset of its methods), ``learner`` (the online methods' learner; default Table I's :data:`TABLE1_LEARNER`, for the others
-    ``tavi run``'s), ``variation`` (``full`` or ``physics``; default Table I's :data:`TABLE1_VARIATION`, for the
+    Options: ``methods`` (table1: a subset of its methods), ``learner`` (the online methods' learner; default
+    Table I's :data:`TABLE1_LEARNER`, for the others ``tavi run``'s), ``variation`` (``full`` or ``physics``; default Table I's :data:`TABLE1_VARIATION`, for the
     others ``tavi run``'s), ``pretrained_weights`` (the encoders experiment).
 
     Raises:
@@ -200,9 +200,7 @@ def grid(name: str, tasks: tuple[str, ...] | None = None, seeds: int = 3, first_
             experiment that cannot run here at all.
     """
     from ..learner.config import LEARNER_NAMES
-    from ..tasks import VARIATIONS
-
-    from ..tasks import TASK_NAMES
+    from ..tasks import TASK_NAMES, VARIATIONS
 
     if name not in EXPERIMENTS:
         raise ValueError(f"unknown experiment {name!r}; known: {', '.join(EXPERIMENTS)}")
