@@ -307,3 +307,31 @@ def test_a_long_run_fits_hyperparameters_on_a_bounded_subset_and_conditions_on_e
 def test_fit_episodes_must_be_positive():
     with pytest.raises(ValueError, match="fit_episodes"):
         HeldOffsetConfig(fit_episodes=0)
+
+
+def test_extrapolate_follows_the_shift_map_beyond_the_contexts_seen():
+    """A 1-d load → 1-d offset bandit (best offset = 0.5 · load), trained on loads in [-0.6, 0.6]: asked at loads
+    beyond that range, ``extrapolate`` moves the choice along the learned shift map (clipped to the box); inside
+    the range it chooses what the GP alone chooses."""
+    def run(extrapolate):
+        cfg = HeldOffsetConfig(context="image_change", kernel="shift", candidates=512, seed_episodes=10,
+                               extrapolate=extrapolate)
+        agent = HeldOffsetAgent(4, 2, cfg, mask=np.array([0.0, 1.0]), seed=0)
+        rng = np.random.default_rng(3)
+        for _ in range(45):
+            load = rng.uniform(-0.6, 0.6)
+            agent.episode_start()
+            agent.set_context(np.array([load]))
+            a = agent.act(None, step=0)
+            agent.end_episode([-float((a[1] - 0.5 * load) ** 2) * 20])
+        out = {}
+        for load in (0.3, 1.2, 1.6, -1.4):
+            agent.episode_start(train=False)
+            agent.set_context(np.array([load]))
+            out[load] = float(agent.act(None, step=0, eval_mode=True)[1])
+        return out
+
+    plain, ext = run(False), run(True)
+    assert ext[0.3] == plain[0.3] and abs(ext[0.3] - 0.15) < 0.1
+    assert abs(ext[1.2] - 0.6) < 0.15 and abs(ext[1.6] - 0.8) < 0.2 and abs(ext[-1.4] + 0.7) < 0.2
+    assert abs(plain[1.6] - 0.8) > abs(ext[1.6] - 0.8)

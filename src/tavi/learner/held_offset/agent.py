@@ -264,9 +264,21 @@ class HeldOffsetAgent:
             near = np.all(np.abs(cand - self._estimated_shift(context)) <= self.config.relative_box, 1)
             if near.any():  # else (a shift beyond the box's reach) the whole box
                 cand = cand[near]
+        along = np.zeros(len(self.dims))
+        if self.config.extrapolate and self.gp.kernel == "shift":
+            context, along = self._nearest_seen(context)
         mean, std = self.values(context, cand)
         v = mean if eval_mode else mean + self.config.ucb_beta * std
-        return cand[int(np.argmax(v))].astype(np.float64)
+        return np.clip(cand[int(np.argmax(v))].astype(np.float64) + along, -1.0, 1.0)
+
+    def _nearest_seen(self, context: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(raw context clipped per entry to the range of the episodes' contexts so far, (n_dims,) the fitted
+        shift map applied to what the clipping took off, in offset units)."""
+        raw = np.asarray(context, np.float64)
+        seen = np.stack(self.contexts).astype(np.float64)
+        clipped = np.clip(raw, seen.min(0), seen.max(0))
+        dz = self._project(raw).astype(np.float64) - self._project(clipped).astype(np.float64)
+        return clipped, self.gp.w.numpy() @ dz
 
     def _estimated_shift(self, context: np.ndarray) -> np.ndarray:
         """(n_dims,) the object's estimated shift from a raw ``table_change`` context, in offset units: the context

@@ -34,6 +34,9 @@ class HeldOffsetConfig:
             a seeded random draw of the older ones), and its posterior conditioned on every episode: the cost of a
             refit stops growing with the cube of the episodes (a long run on a real rig). Runs of up to this many
             episodes fit on all of them.
+        extrapolate: shift kernel: a context beyond the range of the episodes' contexts so far (per entry) gets the
+            choice at the nearest context within it, moved along the learned shift map A by the difference (and
+            clipped to the box); False: the GP's choice there (its posterior reverts to the prior away from the data).
     """
 
     context: Literal["table_change", "image_change"] = "table_change"
@@ -47,6 +50,7 @@ class HeldOffsetConfig:
     relative_box: float = 0.75
     candidates: int = 4096
     fit_episodes: int = 150
+    extrapolate: bool = False
 
     def __post_init__(self):
         if self.context not in CONTEXTS:
