@@ -309,29 +309,37 @@ def test_fit_episodes_must_be_positive():
         HeldOffsetConfig(fit_episodes=0)
 
 
+@pytest.mark.slow
 def test_extrapolate_follows_the_shift_map_beyond_the_contexts_seen():
-    """A 1-d load → 1-d offset bandit (best offset = 0.5 · load), trained on loads in [-0.6, 0.6]: asked at loads
-    beyond that range, ``extrapolate`` moves the choice along the learned shift map (clipped to the box); inside
-    the range it chooses what the GP alone chooses."""
-    def run(extrapolate):
-        cfg = HeldOffsetConfig(context="image_change", kernel="shift", candidates=512, seed_episodes=10,
-                               extrapolate=extrapolate)
-        agent = HeldOffsetAgent(4, 2, cfg, mask=np.array([0.0, 1.0]), seed=0)
-        rng = np.random.default_rng(3)
-        for _ in range(45):
-            load = rng.uniform(-0.6, 0.6)
-            agent.episode_start()
-            agent.set_context(np.array([load]))
-            a = agent.act(None, step=0)
-            agent.end_episode([-float((a[1] - 0.5 * load) ** 2) * 20])
-        out = {}
-        for load in (0.3, 1.2, 1.6, -1.4):
-            agent.episode_start(train=False)
-            agent.set_context(np.array([load]))
-            out[load] = float(agent.act(None, step=0, eval_mode=True)[1])
-        return out
+    """A 1-d load → 1-d offset bandit (best offset = 0.5 · load) trained on loads in [-0.6, 0.6]. Inside that range
+    ``extrapolate`` chooses what the GP's posterior mean chooses; beyond it, the choice at the nearest load seen,
+    moved along the learned shift map by the rest (clipped to the box)."""
+    cfg = HeldOffsetConfig(context="image_change", kernel="shift", candidates=512, seed_episodes=10,
+                           extrapolate=True)
+    agent = HeldOffsetAgent(4, 2, cfg, mask=np.array([0.0, 1.0]), seed=0)
+    rng = np.random.default_rng(3)
+    for _ in range(24):
+        load = rng.uniform(-0.6, 0.6)
+        agent.episode_start()
+        agent.set_context(np.array([load]))
+        a = agent.act(None, step=0)
+        agent.end_episode([-float((a[1] - 0.5 * load) ** 2) * 20])
 
-    plain, ext = run(False), run(True)
-    assert ext[0.3] == plain[0.3] and abs(ext[0.3] - 0.15) < 0.1
-    assert abs(ext[1.2] - 0.6) < 0.15 and abs(ext[1.6] - 0.8) < 0.2 and abs(ext[-1.4] + 0.7) < 0.2
-    assert abs(plain[1.6] - 0.8) > abs(ext[1.6] - 0.8)
+    def choose(load):
+        agent.episode_start(train=False)
+        agent.set_context(np.array([load]))
+        return float(agent.act(None, step=0, eval_mode=True)[1])
+
+    def gp_choice(load):
+        mean, _ = agent.values(np.array([load]), agent.candidates)
+        return float(agent.candidates[int(np.argmax(mean)), 0])
+
+    seen = np.array(agent.contexts)[:, 0]
+    assert choose(0.3) == gp_choice(0.3) and abs(choose(0.3) - 0.15) < 0.1
+    w = float(agent.gp.w.numpy()[0, 0]) * agent.ctx_stats[1][0] ** -1  # offset per unit load
+    assert 0.3 < w < 0.7  # the learned shift map is the payoff's 0.5
+    for load in (1.0, 1.6, -1.4):
+        edge = seen.max() if load > 0 else seen.min()
+        want = float(np.clip(gp_choice(edge) + w * (load - edge), -1, 1))
+        assert choose(load) == pytest.approx(want, abs=1e-5)
+        assert abs(choose(load) - 0.5 * load) < 0.2

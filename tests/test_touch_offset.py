@@ -157,3 +157,15 @@ def test_grip_space_moves_one_squeeze_along_the_direction():
         bad[2] = 1.0  # off the mask
         TouchOffsetAgent(60, 23, CFG, mask=MASK, demo_touch=TOUCH, direction=bad)
     del acting
+
+
+def test_extrapolate_is_on_by_default_and_a_policy_saved_before_it_keeps_acting_without_it():
+    agent = _agent()
+    assert TouchOffsetConfig().extrapolate and agent.bandit.config.extrapolate
+    _episode(agent, _touching())
+    agent.end_episode(np.array([-1.0]))
+    old = agent.policy_state()
+    del old["config"]["extrapolate"]
+    del old["bandit"]["config"]["extrapolate"]
+    clone = TouchOffsetAgent.from_policy_state(old)
+    assert not clone.config.extrapolate and not clone.bandit.config.extrapolate

@@ -183,7 +183,9 @@ class TouchOffsetAgent:
     @classmethod
     def from_policy_state(cls, s: dict, device: str | None = None) -> "TouchOffsetAgent":
         b = s["bandit"]
-        agent = cls(int(s["obs_dim"]), int(s["action_dim"]), TouchOffsetConfig(**s["config"]),
+        # a policy saved before ``extrapolate`` existed acted without it (its bandit's saved config says so too)
+        config = TouchOffsetConfig(**{"extrapolate": False, **s["config"]})
+        agent = cls(int(s["obs_dim"]), int(s["action_dim"]), config,
                     mask=np.asarray(s["mask"]), seed=int(b["seed"]) - 11, demo_touch=np.asarray(s["demo_touch"]),
                     tactile_slice=None if s["tactile_slice"] is None else tuple(s["tactile_slice"]),
                     direction=None if s["direction"] is None else np.asarray(s["direction"]),

@@ -17,8 +17,8 @@ class TouchOffsetConfig:
             the pads at that step (the object's weight has come onto the fingers).
         space: ``grip`` (one squeeze along the task's grip direction, ``Task.grip_direction``, on the run's hand
             dims; the task must define one) or ``mask`` (one offset per hand dim of the run's mask).
-        ucb_beta, min_offset_length_scale, shift_prior, seed_episodes, candidates, fit_episodes, extrapolate: the GP bandit's
-            settings, as in :class:`tavi.learner.held_offset.HeldOffsetConfig` (shift kernel: the offset minus a
+        ucb_beta, min_offset_length_scale, shift_prior, seed_episodes, candidates, fit_episodes, extrapolate: the GP
+            bandit's settings, as in :class:`tavi.learner.held_offset.HeldOffsetConfig` (shift kernel: the offset minus a
             learned linear map of the context, pulled towards the best episodes' least-squares map).
     """
 
@@ -31,7 +31,7 @@ class TouchOffsetConfig:
     seed_episodes: int = 20
     candidates: int = 4096
     fit_episodes: int = 150
-    extrapolate: bool = False
+    extrapolate: bool = True
 
     def __post_init__(self):
         for f in ("seed_episodes", "candidates", "fit_episodes"):
