@@ -169,3 +169,20 @@ def test_extrapolate_is_on_by_default_and_a_policy_saved_before_it_keeps_acting_
     del old["bandit"]["config"]["extrapolate"]
     clone = TouchOffsetAgent.from_policy_state(old)
     assert not clone.config.extrapolate and not clone.bandit.config.extrapolate
+
+
+def test_extrapolate_changes_nothing_without_touch():
+    """The AVI ablation (no tactile input) has one context for every episode: with or without ``extrapolate`` it
+    chooses the same offsets."""
+    chosen = {}
+    for ext in (False, True):
+        cfg = TouchOffsetConfig(seed_episodes=3, candidates=128, read_delay=3, extrapolate=ext)
+        agent = TouchOffsetAgent(60, 23, cfg, mask=MASK, seed=0, demo_touch=TOUCH, tactile_slice=None)
+        out = []
+        for i in range(6):
+            acts = _episode(agent, _touching())
+            out.append(acts[agent.read_step].copy())
+            agent.end_episode(np.array([-float(np.abs(acts[agent.read_step, 5] - 0.2))]))
+        out.append(_episode(agent, _touching(), train=False)[agent.read_step])
+        chosen[ext] = np.array(out)
+    np.testing.assert_array_equal(chosen[False], chosen[True])
