@@ -762,9 +762,12 @@ def test_sigint_to_a_running_eval_exits_130_and_writes_nothing(tmp_path):
 
     out = tmp_path / "res.json"
     env = {**os.environ, "PYTHONPATH": str(ROOT / "src")}
+    # as from a terminal: a test run started in the background (``cmd &`` without job control) would hand the
+    # child an ignored SIGINT, and Python then installs no Ctrl-C handler at all
     proc = subprocess.Popen([sys.executable, "-m", "tavi", "eval", "--policy", "expert", "--task", "peg_insertion",
                              "--placements", "random", "--episodes", "500", "--out", str(out), "-v"],
-                            env=env, stderr=subprocess.PIPE, stdout=subprocess.PIPE, text=True, cwd=tmp_path)
+                            env=env, stderr=subprocess.PIPE, stdout=subprocess.PIPE, text=True, cwd=tmp_path,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     lines, deadline = [], time.monotonic() + 240
     sel = selectors.DefaultSelector()
     sel.register(proc.stderr, selectors.EVENT_READ)
