@@ -778,20 +778,8 @@ def test_sigint_to_a_running_eval_exits_130_and_writes_nothing(tmp_path):
                 break
             lines.append(line)
     assert any("episode 0" in ln for ln in lines), "".join(lines)
-    # Ctrl-C, pressed again every 5 s while the process runs on (once, on a loaded machine, the 500 episodes ran to
-    # the end after a single signal); the checks below are on how it exits
-    rest = ""
-    for _ in range(24):
-        proc.send_signal(signal.SIGINT)
-        try:
-            _, more = proc.communicate(timeout=5)
-            rest += more
-            break
-        except subprocess.TimeoutExpired:
-            continue
-    else:
-        proc.kill()
-        pytest.fail("tavi eval did not stop on SIGINT")
+    proc.send_signal(signal.SIGINT)
+    _, rest = proc.communicate(timeout=120)
     assert proc.returncode == 130, rest
     assert "Traceback" not in rest and rest.strip().splitlines()[-1] == "interrupted", rest
     assert not out.exists() and temporaries(tmp_path) == []
