@@ -192,8 +192,9 @@ def grid(name: str, tasks: tuple[str, ...] | None = None, seeds: int = 3, first_
     they do not exist here, and the learner and variation regime the runs use.
 
     Options: ``methods`` (table1: a subset of its methods), ``learner`` (the online methods' learner; default
-    Table I's :data:`TABLE1_LEARNER`, for the others ``tavi run``'s), ``variation`` (``full`` or ``physics``; default Table I's :data:`TABLE1_VARIATION`, for the
-    others ``tavi run``'s), ``pretrained_weights`` (the encoders experiment).
+    Table I's :data:`TABLE1_LEARNER`, for the others ``tavi run``'s), ``variation`` (``full`` or ``physics``;
+    default Table I's :data:`TABLE1_VARIATION`, for the others ``tavi run``'s), ``pretrained_weights`` (the encoders
+    experiment).
 
     Raises:
         ValueError: unknown experiment, task, learner or variation, ``seeds < 1``, ``first_seed < 0``, or an

@@ -18,8 +18,8 @@ class TouchOffsetConfig:
         space: ``grip`` (one squeeze along the task's grip direction, ``Task.grip_direction``, on the run's hand
             dims; the task must define one) or ``mask`` (one offset per hand dim of the run's mask).
         ucb_beta, min_offset_length_scale, shift_prior, seed_episodes, candidates, fit_episodes, extrapolate: the GP
-            bandit's settings, as in :class:`tavi.learner.held_offset.HeldOffsetConfig` (shift kernel: the offset minus a
-            learned linear map of the context, pulled towards the best episodes' least-squares map).
+            bandit's settings, as in :class:`tavi.learner.held_offset.HeldOffsetConfig` (shift kernel: the offset
+            minus a learned linear map of the context, pulled towards the best episodes' least-squares map).
     """
 
     touch_threshold: float = 0.2
