@@ -103,3 +103,23 @@ def test_demo_grip_drops_a_heavy_slippery_bowl_that_the_privileged_expert_lifts(
         assert not replay.success and expert.success
     finally:
         env.close()
+
+
+def test_a_cracked_bowl_slips_out_of_the_pinch_and_is_not_carried_beside_the_stack():
+    from tavi.tasks.base import Physics
+
+    env = TaviEnv(make_task("bowl_unstacking", variation="physics"), render_image=False)
+    try:
+        nominal = bu.PHYSICS.make(0.1, 0.8)
+        fragile = Condition(env.config.nominal, Physics(nominal.mass, nominal.friction, nominal.grip, 0.5))
+        ep = run_episode(env, PrivilegedExpertPolicy(env), condition=fragile, seed=0)
+        top, low = env.data.xpos[_body(env, "bowl")], env.data.xpos[_body(env, "lower_bowl")]
+        geoms = np.flatnonzero(env.model.geom_bodyid == _body(env, "bowl"))
+        assert ep.broken and not ep.success
+        assert np.allclose(env.model.geom_friction[geoms, 0], bu.BROKEN_FRICTION)
+        assert np.hypot(*(top[:2] - low[:2])) < bu.R_RIM  # it stayed on the stack: the pinch could not carry it
+        # The next episode restores the bowl: the same expert lifts a sound one off the stack.
+        ok = run_episode(env, PrivilegedExpertPolicy(env), condition=Condition(env.config.nominal, nominal), seed=0)
+        assert ok.success and not ok.broken
+    finally:
+        env.close()

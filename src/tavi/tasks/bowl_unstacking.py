@@ -49,6 +49,8 @@ _SLOPE = np.arctan2(R_RIM - R_FOOT, WALL_HEIGHT)  # the wall's angle from vertic
 
 TOP_RGBA = "0.25 0.55 0.85 1"
 LOWER_RGBA = "0.9 0.9 0.85 1"
+#: A cracked bowl's friction: it can no longer be carried, and slips out of the pinch wherever it cracked.
+BROKEN_FRICTION = 0.05
 
 
 @dataclass(frozen=True)
@@ -174,6 +176,14 @@ class BowlUnstacking(Task):
 
     def actuators_xml(self) -> str:
         return f'<adhesion name="cling" body="lower_floor" ctrlrange="0 1" gain="{CLING}"/>'
+
+    def mark_broken(self, model) -> None:
+        """A cracked bowl turns dark grey and its friction falls to :data:`BROKEN_FRICTION`: it slips out of the
+        pinch wherever it cracked (back onto the stack, or onto the table), so the final frames never show a
+        cracked bowl set down beside the stack like a lifted one, whatever the bowl's colour."""
+        super().mark_broken(model)
+        geoms = np.flatnonzero(model.geom_bodyid == self.object_body_id(model))
+        model.geom_friction[geoms, 0] = BROKEN_FRICTION
 
     def _adr(self, model, joint: str) -> int:
         return int(model.jnt_qposadr[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, joint)])
