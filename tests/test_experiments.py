@@ -24,6 +24,8 @@ def fake_runner(spec, run_dir: Path, quick: bool) -> dict:
     rate = {"tavi": 0.8, "avi": 0.5}.get(spec.method, 0.1) + 0.1 * (spec.seed % 2)
     res = {"task": spec.task, "method": spec.method, "seed": spec.seed, "success_rate": rate,
            "successes": round(10 * rate), "episodes": 10, "wall_s": 0.0, "quick": quick}
+    if spec.method not in ("tdex", "bet"):  # the online methods' training history's reward ranking
+        res["reward_ranking"] = {"auroc_all": 0.9, "auroc_broken": 0.25 if spec.method == "avi" else 1.0}
     (run_dir / "results.json").write_text(json.dumps(res))
     (run_dir / "report.html").write_text("<html></html>")
     return res
@@ -126,6 +128,10 @@ def test_local_grid_writes_the_tables_and_skips_finished_runs(tmp_path):
     out = tmp_path / "exp"
     rows = list(csv.DictReader((out / "results.csv").open()))
     assert len(rows) == len(calls) and {r["status"] for r in rows} == {"done"}
+    by = {r["method"]: r for r in rows}
+    assert by["avi"]["reward_auroc_broken"] == "0.25" and by["tavi"]["reward_auroc"] == "0.9"
+    assert by["tdex"]["reward_auroc"] == ""  # no reward: an offline method
+    assert "0.90 (0.25)" in (out / "report.html").read_text()
     table = (out / "table.md").read_text()
     assert "| tavi | 8.5 ± 0.7 (2) · paper 8 |" in table  # seeds 0, 1: 8 and 9 of 10 (sample std)
     assert "paper 2" in table  # T-Dex on peg insertion

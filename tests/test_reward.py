@@ -92,7 +92,7 @@ def test_bad_config():
 
 
 def test_auroc_of_returns_ranks_success_against_each_failure_mode():
-    from tavi.bench.reward_auroc import auroc, reward_ranking
+    from tavi.reward.ranking import auroc, reward_ranking
 
     assert auroc([2, 3], [0, 1]) == 1.0 and auroc([0], [1]) == 0.0 and auroc([1], [1]) == 0.5
     assert auroc([], [1]) is None

@@ -92,6 +92,7 @@ def run_main(config: RunConfig) -> dict:
     from .io import check_not_input
     from .learner.policy import load_policy
     from .learner.trainer import check_settings, train_tavi
+    from .reward.ranking import reward_ranking
 
     t0 = time.perf_counter()
     cfg, out = config.train, Path(config.out)
@@ -165,6 +166,7 @@ def run_main(config: RunConfig) -> dict:
         "successes": tavi_res.successes, "base_successes": base_res.successes, "episodes": tavi_res.episodes,
         "env_steps": trainer.global_step, "train_episodes": trainer.episode,
         "train_success_last20": float(np.mean([h["success"] for h in trainer.history[-20:]])),
+        "reward_ranking": reward_ranking(trainer.history),
         "demo": os.path.relpath(demo_path, out) if demo_path.resolve().is_relative_to(out.resolve())
         else str(demo_path.resolve()),
         "demos": len(demos), "demo_steps": len(base),

@@ -34,19 +34,12 @@ from pathlib import Path
 
 import numpy as np
 
+from tavi.reward.ranking import auroc, reward_ranking  # noqa: F401 - used here and imported from here
+
 log = logging.getLogger(__name__)
 
 #: Where the offline benchmark caches rollouts, demonstrations and encoders.
 DEFAULT_CACHE = Path("runs/reward_auroc")
-
-
-def auroc(positive: np.ndarray, negative: np.ndarray) -> float | None:
-    """P(a random positive scores above a random negative), ties counting half; None when either side is empty."""
-    pos, neg = np.asarray(positive, float), np.asarray(negative, float)
-    if len(pos) == 0 or len(neg) == 0:
-        return None
-    diff = pos[:, None] - neg[None, :]
-    return float((diff > 0).mean() + 0.5 * (diff == 0).mean())
 
 
 def run_history(run_dir: str | Path) -> tuple[str, list[dict]]:
@@ -63,20 +56,6 @@ def run_history(run_dir: str | Path) -> tuple[str, list[dict]]:
         raise InputError(f"{run_dir}: no checkpoint.pt (not a training run)")
     state = torch.load(ckpt, map_location="cpu", weights_only=False)
     return state["config"]["task"], state["history"]
-
-
-def reward_ranking(history: list[dict]) -> dict:
-    """AUROCs and counts of one training history."""
-    ret = np.array([h["reward"] for h in history], float)
-    ok = np.array([bool(h["success"]) for h in history])
-    broken = np.array([bool(h.get("broken", False)) for h in history])
-    known = all("broken" in h for h in history)
-    out = {"episodes": len(history), "successes": int(ok.sum()), "failures": int((~ok).sum()),
-           "auroc_all": auroc(ret[ok], ret[~ok])}
-    if known:
-        out.update(broken=int((~ok & broken).sum()), auroc_broken=auroc(ret[ok], ret[~ok & broken]),
-                   auroc_other=auroc(ret[ok], ret[~ok & ~broken]))
-    return out
 
 
 # ------------------------------------------------------------------------------------------------------ offline

@@ -165,6 +165,27 @@ def _table(rows: list[tuple[str, str]], head: tuple[str, str] | None = None) -> 
     return "<table>" + h + "".join(f"<tr><td>{esc(a)}</td><td>{esc(b)}</td></tr>" for a, b in rows) + "</table>"
 
 
+def _ranking_html(r: dict) -> str:
+    """Does the OT reward rank the training episodes' outcomes? (:func:`tavi.reward.ranking.reward_ranking`)"""
+    from ..reward.ranking import RANKING_TARGET
+
+    rows = [("success against every failure", r.get("auroc_all"), r.get("failures"))]
+    if "auroc_broken" in r:
+        rows += [("against the episodes that broke the object", r["auroc_broken"], r.get("broken")),
+                 ("against the other failures", r["auroc_other"], r.get("failures", 0) - r.get("broken", 0))]
+    cells = [(what, "—" if a is None else f"{a:.3f}", str(n)) for what, a, n in rows]
+    low = [what for what, a, _ in rows if a is not None and a < RANKING_TARGET]
+    esc = html.escape
+    warn = (f"<p><strong>The reward ranks outcomes poorly ({esc('; '.join(low))} below {RANKING_TARGET}): the "
+            "learner is rewarded for the wrong thing here, whatever it learns. Look at the final frames of the "
+            "failures the reward scores high.</strong></p>") if low else ""
+    body = "".join(f"<tr><td>{esc(a)}</td><td>{esc(b)}</td><td>{esc(c)}</td></tr>" for a, b, c in cells)
+    return (f"<h2>Does the reward rank outcomes?</h2><p>AUROC of the training episodes' OT returns: the chance "
+            f"that a successful episode's return exceeds a failed one's (1: always, 0.5: chance; "
+            f"{r.get('successes', 0)} successes of {r.get('episodes', 0)} episodes).</p>{warn}"
+            f"<table><tr><th>comparison</th><th>AUROC</th><th>failures</th></tr>{body}</table>")
+
+
 def write_report(run_dir: str | os.PathLike, results: dict, history: list[dict], examples: dict[str, dict],
                  video: str | None = None, final_frames: dict[str, list[np.ndarray]] | None = None,
                  expert_final: np.ndarray | None = None) -> Path:
@@ -206,6 +227,8 @@ def write_report(run_dir: str | os.PathLike, results: dict, history: list[dict],
     if history:
         c = _plot_curves(history, run_dir / "curves.png")
         parts.append(f"<h2>Training</h2><img src='{c.name}' alt='reward and success curves'>")
+    if isinstance(results.get("reward_ranking"), dict):
+        parts.append(_ranking_html(results["reward_ranking"]))
     if examples:
         r = _plot_reward_examples(examples, run_dir / "reward_examples.png")
         parts.append(f"<h2>Reward of a successful and a failed training episode</h2>"

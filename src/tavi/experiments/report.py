@@ -16,7 +16,7 @@ from ..io import atomic_file
 from .specs import EXPERIMENTS, PAPER, RunSpec
 
 COLUMNS = ("experiment", "task", "method", "variant", "seed", "status", "success_rate", "successes", "episodes",
-           "base_success_rate", "env_steps", "wall_s", "run_dir")
+           "base_success_rate", "reward_auroc", "reward_auroc_broken", "env_steps", "wall_s", "run_dir")
 
 
 def collect_rows(out: Path, specs: list[RunSpec], failed: dict[str, str] | None = None) -> list[dict]:
@@ -35,6 +35,8 @@ def collect_rows(out: Path, specs: list[RunSpec], failed: dict[str, str] | None 
                 row.update(status="done", success_rate=r["success_rate"], successes=r.get("successes"),
                            episodes=r.get("episodes"), base_success_rate=r.get("base_success_rate"),
                            env_steps=r.get("env_steps"), wall_s=r.get("wall_s"))
+                ranking = r.get("reward_ranking") or {}  # offline methods have no reward
+                row.update(reward_auroc=ranking.get("auroc_all"), reward_auroc_broken=ranking.get("auroc_broken"))
             else:
                 row["status"] = f"unreadable {path.name}"
         else:
@@ -124,8 +126,10 @@ def _html(name: str, rows: list[dict], notes: list[str], has_plot: bool, failed:
         rate = "" if r.get("success_rate") is None else f"{r['success_rate']:.2f}"
         wall = "" if r.get("wall_s") is None else str(r["wall_s"])
         link = f'<a href="{esc(r["run_dir"])}/report.html">report</a>' if r["status"] == "done" else ""
+        ranks = "" if r.get("reward_auroc") is None else f"{r['reward_auroc']:.2f}" + (
+            "" if r.get("reward_auroc_broken") is None else f" ({r['reward_auroc_broken']:.2f})")
         return (f"<tr><td>{esc(r['run_dir'])}</td><td>{esc(r['status'])}</td><td>{esc(rate)}</td>"
-                f"<td>{esc(wall)}</td><td>{link}</td></tr>")
+                f"<td>{esc(ranks)}</td><td>{esc(wall)}</td><td>{link}</td></tr>")
 
     run_rows = "".join(run_row(r) for r in rows)
     title = EXPERIMENTS[name].title if name in EXPERIMENTS else name
@@ -142,7 +146,7 @@ result below each.</p>
 {'<p><img src="plot.png" alt="success per method and task"></p>' if has_plot else ''}
 {f'<h2>Notes</h2><ul>{notes_html}</ul>' if notes else ''}
 {f'<h2>Failed runs</h2><ul>{failed_html}</ul>' if failed else ''}
-<h2>Runs</h2><table><tr><th>run</th><th>status</th><th>success rate</th><th>wall (s)</th><th></th></tr>{run_rows}</table>
+<h2>Runs</h2><table><tr><th>run</th><th>status</th><th>success rate</th><th>reward AUROC (vs broken)</th><th>wall (s)</th><th></th></tr>{run_rows}</table>
 </body></html>
 """
 
