@@ -66,8 +66,8 @@ def test_quick_run_records_method_learner_variation_and_inputs(tmp_path):
         assert saved[key] == want and res[key] == want
     assert res["env_steps"] == 95 and 0 <= res["success_rate"] <= 1  # whole episodes within the 150-step budget
     assert saved["reward_ranking"]["episodes"] == 1  # the training history's reward ranking
-    assert "Does the reward rank outcomes?" in (tmp_path / "run" / "report.html").read_text()
     assert (tmp_path / "run" / "report.html").is_file()
+    assert "Does the reward rank outcomes?" in (tmp_path / "run" / "report.html").read_text()
     _check_report_in_a_browser(tmp_path / "run" / "report.html")
     with pytest.raises(ValueError, match="exists and is not empty"):
         run_main(RunConfig(train=train, out=str(tmp_path / "run"), quick=True, progress=False))

@@ -34,7 +34,7 @@ from pathlib import Path
 
 import numpy as np
 
-from tavi.reward.ranking import auroc, reward_ranking  # noqa: F401 - used here and imported from here
+from tavi.reward.ranking import auroc, reward_ranking
 
 log = logging.getLogger(__name__)
 

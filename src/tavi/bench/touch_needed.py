@@ -221,7 +221,7 @@ def reward_ranking(task: str, variation: str, encoder: str | None = None, crush:
     mode (broken / other), ranked by minus the cost (``tavi.bench.reward_auroc.auroc``)."""
     import torch
 
-    from tavi.bench.reward_auroc import auroc
+    from tavi.reward.ranking import auroc
     from tavi.encoders.encoder import Encoder, load_encoder
     from tavi.envs import TaviEnv
     from tavi.evaluation import ExpertPolicy, OpenLoopPolicy, run_episode
