@@ -142,6 +142,7 @@ def test_training_run_with_the_held_offset_learner(image_encoder, tmp_path):
     tr = train_tavi(cfg, tmp_path / "run", progress=False, max_episodes=2)
     assert np.flatnonzero(tr.agent.mask).tolist() == [16, 17]  # the arm dims of the task's mask
     assert len(tr.agent.returns) == 2 and tr.agent.gp is not None
+    assert tr.agent.wrist_prior is None  # one demonstration: no wrist prior, the identity estimate
     # the context (table_change): the object's old plus new place on the table, in units of the arm offset
     ctx, nominal = tr.agent.contexts[0], tr.task.config.nominal
     assert ctx.shape == (2,)
@@ -167,6 +168,35 @@ def test_training_run_with_the_held_offset_learner(image_encoder, tmp_path):
         assert not (tmp_path / "nomask").exists()  # checked before anything is written
     with pytest.raises(ValueError, match="learner must be"):
         TrainConfig(task="sponge_flipping", image_encoder=image_encoder, learner="ppo")
+
+
+def test_a_run_with_more_demonstrations_calibrates_the_wrist_prior_on_them(image_encoder, tmp_path):
+    """`tavi run`'s demonstration directory (the expert's at the nominal placement, more at training placements):
+    the held-offset learner fits its wrist prior on the others' first images and wrist offsets at first touch, and
+    that prior gives back each one's offset from its first image to within a few millimetres."""
+    from tavi.data.record import record_task_demos
+    from tavi.data.training import DemoRequirements, load_training_demos
+
+    record_task_demos("sponge_flipping", tmp_path / "demos", extra=6, seed=0, video=False)
+    cfg = TrainConfig(task="sponge_flipping", image_encoder=image_encoder, video_every=0, learner="held_offset",
+                      demo=str(tmp_path / "demos"), held_offset=HeldOffsetConfig(seed_episodes=2, candidates=64))
+    tr = train_tavi(cfg, tmp_path / "run", progress=False, max_episodes=1)
+    prior = tr.agent.wrist_prior
+    assert prior is not None and prior.shape == (3, 2)
+    images, offsets = tr.setup.demo_wrist
+    assert len(images) == 6 and np.ptp(offsets, 0).min() > 0.5  # the demonstrations' wrists moved by centimetres
+    est = np.stack([tr.agent._estimated_shift(tr.agent.context({"image": im})) for im in images])
+    assert np.abs(est - offsets).max() * tr.task.config.arm_offset_scale < 0.006
+    demos = load_training_demos(tmp_path / "demos", DemoRequirements.of_task(tr.task, 84))
+    np.testing.assert_array_equal(images[0], demos[1].image[0])
+    resumed = train_tavi(None, tmp_path / "run", resume=True, progress=False, max_episodes=1)
+    np.testing.assert_allclose(resumed.agent.wrist_prior, prior)  # refitted from the same demonstrations
+    identity = train_tavi(
+        TrainConfig(task="sponge_flipping", image_encoder=image_encoder, video_every=0, learner="held_offset",
+                    demo=str(tmp_path / "demos"),
+                    held_offset=HeldOffsetConfig(seed_episodes=2, candidates=64, wrist_prior="identity")),
+        tmp_path / "identity", progress=False, max_episodes=1)
+    assert identity.agent.wrist_prior is None
 
 
 @pytest.mark.parametrize("task", ["sponge_flipping", "peg_insertion"])
@@ -257,6 +287,52 @@ def test_relative_box_confines_seed_and_chosen_offsets_around_the_objects_estima
         assert np.all(np.abs(a - shift) <= 0.3 + 1e-9)  # within the half-width around the estimated shift
         agent.end_episode([float(-np.sum((a - shift - 0.1) ** 2))])
     assert agent.gp is not None  # the last 10 were chosen by the fitted GP, inside the box too
+
+
+def test_wrist_prior_from_demonstrations_fits_an_affine_map_and_centres_the_relative_box():
+    """Demonstrations whose wrist offsets are an affine map of their contexts (a biased estimate: the table_change
+    context of a tall object lies off its true shift): the fitted prior recovers the map, the agent's estimated
+    shift is that map (no mean context needed), the relative box is centred on it and the relative kernel's fixed
+    map is its slope; fewer demonstrations than MIN_PRIOR_DEMOS, or contexts on a line, give no prior."""
+    from tavi.learner.held_offset import MIN_PRIOR_DEMOS, fit_wrist_prior
+
+    rng = np.random.default_rng(3)
+    A = np.array([[0.9, 0.1], [-0.05, 1.1]])
+    b = np.array([0.25, -0.2]) - np.array([3.0, -1.0]) @ A.T  # offset 0.25, -0.2 where the demo's object lay
+    ctx = rng.uniform(-0.7, 0.7, (8, 2)) + [3.0, -1.0]
+    images = np.arange(len(ctx))  # stand-ins: the context function below reads the demonstration's index
+    fn = lambda obs: ctx[int(obs["image"])]
+    prior = fit_wrist_prior(fn, images, ctx @ A.T + b + 0.003 * rng.normal(size=ctx.shape))
+    np.testing.assert_allclose(prior[:2].T, A, atol=0.02)
+    np.testing.assert_allclose(np.r_[3.0, -1.0, 1.0] @ prior, [0.25, -0.2], atol=0.02)
+    assert fit_wrist_prior(fn, images[:MIN_PRIOR_DEMOS - 1], np.zeros((MIN_PRIOR_DEMOS - 1, 2))) is None
+    on_a_line = lambda obs: np.array([float(obs["image"]), 2.0 * float(obs["image"])])
+    assert fit_wrist_prior(on_a_line, images, np.zeros((8, 2))) is None
+    nan = lambda obs: np.full(2, np.nan)  # nothing moved in any first image
+    assert fit_wrist_prior(nan, images, np.zeros((8, 2))) is None
+
+    mask = np.zeros(23)
+    mask[16:18] = 1
+    agent = HeldOffsetAgent(4, 23, HeldOffsetConfig(context="table_change", seed_episodes=6, relative_box=0.2,
+                                                     kernel="relative", candidates=512),
+                            mask=mask, seed=0, wrist_prior=prior)
+    for _ in range(12):
+        c = rng.uniform(-0.5, 0.5, 2) + [3.0, -1.0]
+        est = c @ A.T + b
+        np.testing.assert_allclose(agent._estimated_shift(c), est, atol=0.03)
+        agent.episode_start()
+        agent.set_context(c)
+        a = agent.act(None, 0)[16:18]
+        assert np.all(np.abs(a - agent._estimated_shift(c)) <= 0.2 + 1e-9)
+        agent.end_episode([float(-np.sum((a - est) ** 2))])
+    w = agent.gp.w.numpy() / agent.ctx_stats[1][None, :]
+    np.testing.assert_allclose(w, prior[:2].T, atol=1e-6)  # the relative kernel's map: the prior's slope
+    back = HeldOffsetAgent.from_policy_state(agent.policy_state())
+    np.testing.assert_allclose(back.wrist_prior, prior)
+    with pytest.raises(ValueError, match="wrist_prior"):
+        HeldOffsetConfig(wrist_prior="exact")
+    with pytest.raises(ValueError, match=r"\(3, 2\)"):
+        HeldOffsetAgent(4, 23, HeldOffsetConfig(), mask=mask, wrist_prior=np.zeros(2))
 
 
 def test_relative_kernel_and_box_settings_are_checked():

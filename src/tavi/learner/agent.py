@@ -54,6 +54,9 @@ class LearnerSetup:
         grip_direction: (16,) the task's squeeze direction in joint space (``Task.grip_direction``), or None.
         tactile_stats: (mean, std), each (stop - start,), of the normalisation of that tactile block (the policy
             input holds ``(raw - mean) / std``, clipped), or None: how a learner reads forces in newtons back.
+        demo_wrist: (first images (N, H, W, 3) uint8, wrist offsets (N, 2) in actor units) of the run's
+            demonstrations besides the expert's: each one's wrist x, y target at its first touch less the expert
+            demonstration's at its own; None without such demonstrations.
     """
 
     obs_dim: int
@@ -69,6 +72,7 @@ class LearnerSetup:
     tactile_slice: tuple[int, int] | None = None
     grip_direction: np.ndarray | None = None
     tactile_stats: tuple[np.ndarray, np.ndarray] | None = None
+    demo_wrist: tuple[np.ndarray, np.ndarray] | None = None
 
 
 @runtime_checkable

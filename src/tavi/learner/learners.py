@@ -10,7 +10,7 @@ import numpy as np
 
 from .agent import Agent, LearnerSetup
 from .drqv2 import DrQv2Agent
-from .held_offset import HeldOffsetAgent, ImageChangeContext, TableChangeContext
+from .held_offset import HeldOffsetAgent, ImageChangeContext, TableChangeContext, fit_wrist_prior
 from .residual import ACTION_DIM, ARM_DIMS, HAND_DIMS
 from .touch_offset import TouchOffsetAgent
 from .two_level import TwoLevelAgent
@@ -37,7 +37,11 @@ def _held_offset(cfg, setup: LearnerSetup, mask: np.ndarray) -> HeldOffsetAgent:
                                      setup.arm_offset_scale, c.change_threshold)
     else:
         context = ImageChangeContext(setup.demo_first_image, c.change_threshold, c.change_moments)
-    return HeldOffsetAgent(setup.obs_dim, ACTION_DIM, c, mask=mask, seed=setup.seed, context=context)
+    prior = None
+    if c.context == "table_change" and c.wrist_prior == "demos" and setup.demo_wrist is not None:
+        prior = fit_wrist_prior(context, *setup.demo_wrist)
+    return HeldOffsetAgent(setup.obs_dim, ACTION_DIM, c, mask=mask, seed=setup.seed, context=context,
+                           wrist_prior=prior)
 
 
 def _touch_offset(cfg, setup: LearnerSetup, mask: np.ndarray) -> TouchOffsetAgent:

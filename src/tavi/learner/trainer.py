@@ -182,7 +182,8 @@ class TaviTrainer:
                                   demo_touch=demo_touch(obs[:len(self.demo_actions)]),
                                   tactile_slice=self._raw_tactile_slice(tactile_enc),
                                   tactile_stats=self._raw_tactile_stats(tactile_enc),
-                                  grip_direction=getattr(self.task, "grip_direction", None))
+                                  grip_direction=getattr(self.task, "grip_direction", None),
+                                  demo_wrist=self._demo_wrist(obs))
         self.agent = make_agent(c, self.setup)
         self.place_rng = np.random.default_rng(c.seed + 2)  # training conditions (placement, hidden physics)
         self.episode, self.global_step, self.history = 0, 0, []
@@ -199,8 +200,11 @@ class TaviTrainer:
         c = self.config
         req = DemoRequirements.of_task(self.task, c.image_size)
         self.recorded_demo = None
+        self.other_demos = []
         if c.demo:
-            return load_training_demos(resolve(c.demo, self.run_dir), req)[0]
+            demos = load_training_demos(resolve(c.demo, self.run_dir), req)
+            self.other_demos = demos[1:]
+            return demos[0]
         from ..data.record import record_demo
         from ..envs import TaviEnv
 
@@ -213,6 +217,27 @@ class TaviTrainer:
         demo = demo_from_memory(self.recorded_demo)
         check_demo_fits(demo, req)
         return demo
+
+    def _demo_wrist(self, expert_obs: list[dict]) -> tuple[np.ndarray, np.ndarray] | None:
+        """:attr:`LearnerSetup.demo_wrist` of the demonstrations besides the expert's (None without any, or when the
+        expert demonstration never touches): each one's first image, and its wrist x, y target at its first touch
+        (the first action after which the pads feel more than 0.5 N, as in the reach window) less the expert
+        demonstration's at its own first touch, in actor units. A demonstration that never touches is left out."""
+        def first_touch(actions, obs):
+            touched = np.flatnonzero(demo_touch(obs[1:len(actions) + 1]) > 0.5)
+            return int(touched[0]) if len(touched) else None
+
+        k0 = first_touch(self.demo_actions, expert_obs)
+        if not self.other_demos or k0 is None:
+            return None
+        images, offsets = [], []
+        for d in self.other_demos:
+            acts, obs = base_actions(d), observations(d)
+            k = first_touch(acts, obs)
+            if k is not None:
+                images.append(obs[0]["image"])
+                offsets.append((acts[k, 16:18] - self.demo_actions[k0, 16:18]) / self.task.config.arm_offset_scale)
+        return (np.stack(images), np.stack(offsets)) if images else None
 
     # -------------------------------------------------------------------------------------------- features
     def _raw_tactile_slice(self, tactile_enc) -> tuple[int, int] | None:

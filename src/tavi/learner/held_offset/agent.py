@@ -43,7 +43,7 @@ import numpy as np
 import torch
 
 from ..agent import EpisodeStart
-from .config import HeldOffsetConfig
+from .config import MIN_PRIOR_DEMOS, HeldOffsetConfig
 from .gp import GP
 
 #: Action dims of the wrist's x and y position offsets: what a ``table_change`` context's two entries move.
@@ -122,6 +122,22 @@ class TableChangeContext:
                 "threshold": self.threshold}
 
 
+def fit_wrist_prior(context, first_images, wrist_offsets, min_demos: int = MIN_PRIOR_DEMOS) -> np.ndarray | None:
+    """(3, 2) least-squares affine map ``[ctx_x, ctx_y, 1] @ coef`` from the raw ``table_change`` contexts of
+    demonstrations' first images (N, H, W, 3) to their wrist offsets (N, 2; actor units, from the expert
+    demonstration's, at first touch), or None when fewer than ``min_demos`` have a context (their object moved) or
+    the contexts do not span two dimensions."""
+    ctx = np.array([context({"image": im}) for im in first_images], np.float64).reshape(-1, 2)
+    y = np.asarray(wrist_offsets, np.float64).reshape(-1, 2)
+    ok = np.all(np.isfinite(ctx), 1) & np.all(np.isfinite(y), 1)
+    if ok.sum() < min_demos:
+        return None
+    x = np.c_[ctx[ok], np.ones(int(ok.sum()))]
+    if np.linalg.matrix_rank(x) < 3:
+        return None
+    return np.linalg.lstsq(x, y[ok], rcond=None)[0]
+
+
 def context_from_dict(d: dict | None):
     if d is None:
         return None
@@ -141,8 +157,12 @@ class HeldOffsetAgent:
     """
 
     def __init__(self, obs_dim: int, action_dim: int, config: HeldOffsetConfig = HeldOffsetConfig(),
-                 mask: np.ndarray | None = None, device: str | None = None, seed: int = 0, context=None):
+                 mask: np.ndarray | None = None, device: str | None = None, seed: int = 0, context=None,
+                 wrist_prior: np.ndarray | None = None):
         self.config = config
+        self.wrist_prior = None if wrist_prior is None else np.asarray(wrist_prior, np.float64)
+        if self.wrist_prior is not None and self.wrist_prior.shape != (3, 2):
+            raise ValueError(f"wrist_prior must be (3, 2) affine coefficients, got {self.wrist_prior.shape}")
         self.obs_dim, self.action_dim = obs_dim, action_dim
         mask = np.ones(action_dim) if mask is None else np.asarray(mask, dtype=np.float64)
         if mask.shape != (action_dim,):
@@ -191,8 +211,8 @@ class HeldOffsetAgent:
         ret = np.asarray(self.returns, np.float64)
         self.ret_stats = (float(ret.mean()), float(max(ret.std(), 1e-6)))
         yn = ((ret - self.ret_stats[0]) / self.ret_stats[1]).astype(np.float32)
-        if c.context == "table_change":  # the object's shift is the wrist's
-            prior = self._identity_map()
+        if c.context == "table_change":  # the object's shift is the wrist's (or the demonstrations' map of it)
+            prior = self._identity_map() if self.wrist_prior is None else self._prior_map()
             inits = [prior]
         else:  # from no shift, and from the offsets of the best episodes regressed on context
             prior = self._elite_map(ctx, 0.25)
@@ -231,6 +251,10 @@ class HeldOffsetAgent:
             if d in ARM_XY_DIMS:
                 out[i, ARM_XY_DIMS.index(d)] = 1.0
         return out
+
+    def _prior_map(self) -> np.ndarray:
+        """The slope of the demonstrations' wrist prior in projected context units (n_dims, 2)."""
+        return self._xy_map() @ self.wrist_prior[:2].T * self.ctx_stats[1][None, :]
 
     def _identity_map(self) -> np.ndarray:
         """The shift map of a ``table_change`` context (in the offset's units) in projected context units."""
@@ -283,7 +307,9 @@ class HeldOffsetAgent:
     def _estimated_shift(self, context: np.ndarray) -> np.ndarray:
         """(n_dims,) the object's estimated shift from a raw ``table_change`` context, in offset units: the context
         less the mean context so far (the contexts' constant is twice the demonstration's object place, and the
-        placements centre on it), on the wrist's x and y dims."""
+        placements centre on it), on the wrist's x and y dims; with a wrist prior, its affine map of the context."""
+        if self.wrist_prior is not None:
+            return self._xy_map() @ (np.r_[np.asarray(context, np.float64), 1.0] @ self.wrist_prior)
         shift = np.asarray(context, np.float64) - np.stack(self.contexts + [np.asarray(context)]).mean(0)
         return self._xy_map() @ shift
 
@@ -367,12 +393,14 @@ class HeldOffsetAgent:
             "gp": None if self.gp is None else self.gp.state_dict(),
             "ctx_stats": None if self.ctx_stats is None else [v.tolist() for v in self.ctx_stats],
             "ret_stats": list(self.ret_stats),
+            "wrist_prior": None if self.wrist_prior is None else self.wrist_prior.tolist(),
             "context": None if self.context is None else self.context.to_dict()})
 
     @classmethod
     def from_policy_state(cls, s: dict, device: str | None = None) -> "HeldOffsetAgent":
         agent = cls(int(s["obs_dim"]), int(s["action_dim"]), HeldOffsetConfig(**s["config"]),
-                    mask=np.asarray(s["mask"]), seed=int(s["seed"]), context=context_from_dict(s["context"]))
+                    mask=np.asarray(s["mask"]), seed=int(s["seed"]), context=context_from_dict(s["context"]),
+                    wrist_prior=s.get("wrist_prior"))
         agent.contexts = [np.asarray(c, np.float64) for c in s["contexts"]]
         agent.gp = None if s["gp"] is None else GP.from_state(s["gp"])
         agent.ctx_stats = None if s["ctx_stats"] is None else tuple(np.asarray(v, np.float64) for v in s["ctx_stats"])

@@ -9,6 +9,10 @@ from typing import Literal
 #: ``image_change``: where the first image differs from the demonstration's, in image coordinates (no calibration
 #: needed: the alternative for a camera without one).
 CONTEXTS = ("table_change", "image_change")
+WRIST_PRIORS = ("demos", "identity")
+#: The least number of demonstrations besides the expert's that calibrate the wrist prior (an affine map of a 2-d
+#: context has 3 coefficients per output).
+MIN_PRIOR_DEMOS = 5
 
 
 @dataclass(frozen=True)
@@ -37,6 +41,11 @@ class HeldOffsetConfig:
         extrapolate: shift kernel: a context beyond the range of the episodes' contexts so far (per entry) gets the
             choice at the nearest context within it, moved along the learned shift map A by the difference (and
             clipped to the box); False: the GP's choice there (its posterior reverts to the prior away from the data).
+        wrist_prior: table_change: ``demos`` (when the run has at least :data:`MIN_PRIOR_DEMOS` demonstrations
+            besides the expert's, as ``tavi run`` records): the object's estimated shift is the least-squares affine
+            map from those demonstrations' first-image contexts to their wrist offsets (from the expert's) at first
+            touch, and the relative kernel's fixed map is its slope; ``identity`` (or too few demonstrations): the
+            context less the mean of the episodes' contexts, mapped one to one.
     """
 
     context: Literal["table_change", "image_change"] = "table_change"
@@ -51,6 +60,7 @@ class HeldOffsetConfig:
     candidates: int = 4096
     fit_episodes: int = 150
     extrapolate: bool = False
+    wrist_prior: Literal["demos", "identity"] = "demos"
 
     def __post_init__(self):
         if self.context not in CONTEXTS:
@@ -65,6 +75,8 @@ class HeldOffsetConfig:
         if self.kernel == "relative" and self.context != "table_change":
             raise ValueError("held_offset.kernel relative needs context table_change (the object's shift in offset "
                              f"units), got context {self.context!r}")
+        if self.wrist_prior not in WRIST_PRIORS:
+            raise ValueError(f"held_offset.wrist_prior must be one of {WRIST_PRIORS}, got {self.wrist_prior!r}")
         if self.relative_box < 0 or self.ucb_beta < 0 or self.shift_prior < 0 or self.change_threshold < 0:
             raise ValueError("held_offset.relative_box, ucb_beta, shift_prior and change_threshold must be >= 0")
         if self.min_offset_length_scale <= 0:
