@@ -292,8 +292,8 @@ def test_relative_box_confines_seed_and_chosen_offsets_around_the_objects_estima
 def test_wrist_prior_from_demonstrations_fits_an_affine_map_and_centres_the_relative_box():
     """Demonstrations whose wrist offsets are an affine map of their contexts (a biased estimate: the table_change
     context of a tall object lies off its true shift): the fitted prior recovers the map, the agent's estimated
-    shift is that map (no mean context needed), the relative box is centred on it and the relative kernel's fixed
-    map is its slope; fewer demonstrations than MIN_PRIOR_DEMOS, or contexts on a line, give no prior."""
+    shift is that map (no mean context needed), the relative box is centred on it with the half-width prior_box
+    (not relative_box) and the relative kernel's fixed map is its slope; fewer demonstrations than MIN_PRIOR_DEMOS, or contexts on a line, give no prior."""
     from tavi.learner.held_offset import MIN_PRIOR_DEMOS, fit_wrist_prior
 
     rng = np.random.default_rng(3)
@@ -313,8 +313,8 @@ def test_wrist_prior_from_demonstrations_fits_an_affine_map_and_centres_the_rela
 
     mask = np.zeros(23)
     mask[16:18] = 1
-    agent = HeldOffsetAgent(4, 23, HeldOffsetConfig(context="table_change", seed_episodes=6, relative_box=0.2,
-                                                     kernel="relative", candidates=512),
+    agent = HeldOffsetAgent(4, 23, HeldOffsetConfig(context="table_change", seed_episodes=6, relative_box=0.75,
+                                                     prior_box=0.2, kernel="relative", candidates=4096),
                             mask=mask, seed=0, wrist_prior=prior)
     for _ in range(12):
         c = rng.uniform(-0.5, 0.5, 2) + [3.0, -1.0]
@@ -331,6 +331,8 @@ def test_wrist_prior_from_demonstrations_fits_an_affine_map_and_centres_the_rela
     np.testing.assert_allclose(back.wrist_prior, prior)
     with pytest.raises(ValueError, match="wrist_prior"):
         HeldOffsetConfig(wrist_prior="exact")
+    with pytest.raises(ValueError, match="prior_box"):
+        HeldOffsetConfig(prior_box=-0.1)
     with pytest.raises(ValueError, match=r"\(3, 2\)"):
         HeldOffsetAgent(4, 23, HeldOffsetConfig(), mask=mask, wrist_prior=np.zeros(2))
 

@@ -273,7 +273,13 @@ class HeldOffsetAgent:
         return mean * self.ret_stats[1] + self.ret_stats[0], std * self.ret_stats[1]
 
     def _relative(self) -> bool:
-        return self.config.relative_box > 0 and self.config.context == "table_change"
+        return self._box > 0 and self.config.context == "table_change"
+
+    @property
+    def _box(self) -> float:
+        """The half-width of the relative box: ``prior_box`` around a demonstrations' wrist prior, else
+        ``relative_box``."""
+        return self.config.prior_box if self.wrist_prior is not None else self.config.relative_box
 
     def _choose(self, context: np.ndarray, eval_mode: bool) -> np.ndarray:
         if self.gp is None:  # before the first fit: the base policy in evaluation, random offsets in training
@@ -281,11 +287,11 @@ class HeldOffsetAgent:
                 return np.zeros(len(self.dims))
             u = self.rng.uniform(-1, 1, len(self.dims))
             if self._relative():
-                return np.clip(u * self.config.relative_box + self._estimated_shift(context), -1.0, 1.0)
+                return np.clip(u * self._box + self._estimated_shift(context), -1.0, 1.0)
             return u
         cand = self.candidates
         if self._relative():
-            near = np.all(np.abs(cand - self._estimated_shift(context)) <= self.config.relative_box, 1)
+            near = np.all(np.abs(cand - self._estimated_shift(context)) <= self._box, 1)
             if near.any():  # else (a shift beyond the box's reach) the whole box
                 cand = cand[near]
         along = np.zeros(len(self.dims))

@@ -33,6 +33,8 @@ class HeldOffsetConfig:
         seed_episodes: uniform random offsets before the first fit.
         relative_box: table_change: > 0 confines the offsets to this half-width (actor units) around the object's
             estimated shift; 0: the whole box.
+        prior_box: the relative box's half-width around a demonstrations' wrist prior (``wrist_prior``), whose
+            estimate is closer than the identity's.
         candidates: candidate offsets searched for the best (a fixed set, drawn once from the seed).
         fit_episodes: the GP's hyperparameters are fitted on at most this many episodes (the newest half of them and
             a seeded random draw of the older ones), and its posterior conditioned on every episode: the cost of a
@@ -44,7 +46,8 @@ class HeldOffsetConfig:
         wrist_prior: table_change: ``demos`` (when the run has at least :data:`MIN_PRIOR_DEMOS` demonstrations
             besides the expert's, as ``tavi run`` records): the object's estimated shift is the least-squares affine
             map from those demonstrations' first-image contexts to their wrist offsets (from the expert's) at first
-            touch, and the relative kernel's fixed map is its slope; ``identity`` (or too few demonstrations): the
+            touch, the relative box around it has the half-width ``prior_box``, and the relative kernel's fixed map is
+            its slope; ``identity`` (or too few demonstrations): the
             context less the mean of the episodes' contexts, mapped one to one.
     """
 
@@ -57,6 +60,7 @@ class HeldOffsetConfig:
     shift_prior: float = 20.0
     seed_episodes: int = 20
     relative_box: float = 0.75
+    prior_box: float = 0.1
     candidates: int = 4096
     fit_episodes: int = 150
     extrapolate: bool = False
@@ -77,8 +81,9 @@ class HeldOffsetConfig:
                              f"units), got context {self.context!r}")
         if self.wrist_prior not in WRIST_PRIORS:
             raise ValueError(f"held_offset.wrist_prior must be one of {WRIST_PRIORS}, got {self.wrist_prior!r}")
-        if self.relative_box < 0 or self.ucb_beta < 0 or self.shift_prior < 0 or self.change_threshold < 0:
-            raise ValueError("held_offset.relative_box, ucb_beta, shift_prior and change_threshold must be >= 0")
+        if min(self.relative_box, self.prior_box, self.ucb_beta, self.shift_prior, self.change_threshold) < 0:
+            raise ValueError("held_offset.relative_box, prior_box, ucb_beta, shift_prior and change_threshold must be "
+                             ">= 0")
         if self.min_offset_length_scale <= 0:
             raise ValueError(f"held_offset.min_offset_length_scale must be > 0, got {self.min_offset_length_scale}")
 
