@@ -138,6 +138,31 @@ def demo_touch(observations: list[dict]) -> np.ndarray:
     return np.array([float(np.clip(np.asarray(o["tactile"])[..., 2], 0, None).sum()) for o in observations])
 
 
+def first_touch(actions: np.ndarray, observations: list[dict], threshold: float = 0.5) -> int | None:
+    """The first control step whose action is followed by more than ``threshold`` N of total pad normal force (as
+    the reach window counts a touch), or None if the pads never feel that much."""
+    touched = np.flatnonzero(demo_touch(observations[1:len(actions) + 1]) > threshold)
+    return int(touched[0]) if len(touched) else None
+
+
+def demo_wrist_pairs(expert_actions: np.ndarray, expert_obs: list[dict], others, arm_offset_scale: float
+                     ) -> tuple[np.ndarray, np.ndarray] | None:
+    """(first images (N, H, W, 3), wrist offsets (N, 2) in actor units) of the demonstrations ``others`` (aligned
+    demos): each one's wrist x, y target at its :func:`first_touch` less the expert demonstration's at its own.
+    A demonstration that never touches is left out; None without any (or when the expert's never touches)."""
+    k0 = first_touch(expert_actions, expert_obs)
+    if not others or k0 is None:
+        return None
+    images, offsets = [], []
+    for d in others:
+        acts, obs = base_actions(d), observations(d)
+        k = first_touch(acts, obs)
+        if k is not None:
+            images.append(obs[0]["image"])
+            offsets.append((acts[k, 16:18] - expert_actions[k0, 16:18]) / arm_offset_scale)
+    return (np.stack(images), np.stack(offsets)) if images else None
+
+
 class TaviTrainer:
     """Holds the environment, the frozen encoders, the expert demonstration, the agent and the reward."""
 
@@ -219,25 +244,8 @@ class TaviTrainer:
         return demo
 
     def _demo_wrist(self, expert_obs: list[dict]) -> tuple[np.ndarray, np.ndarray] | None:
-        """:attr:`LearnerSetup.demo_wrist` of the demonstrations besides the expert's (None without any, or when the
-        expert demonstration never touches): each one's first image, and its wrist x, y target at its first touch
-        (the first action after which the pads feel more than 0.5 N, as in the reach window) less the expert
-        demonstration's at its own first touch, in actor units. A demonstration that never touches is left out."""
-        def first_touch(actions, obs):
-            touched = np.flatnonzero(demo_touch(obs[1:len(actions) + 1]) > 0.5)
-            return int(touched[0]) if len(touched) else None
-
-        k0 = first_touch(self.demo_actions, expert_obs)
-        if not self.other_demos or k0 is None:
-            return None
-        images, offsets = [], []
-        for d in self.other_demos:
-            acts, obs = base_actions(d), observations(d)
-            k = first_touch(acts, obs)
-            if k is not None:
-                images.append(obs[0]["image"])
-                offsets.append((acts[k, 16:18] - self.demo_actions[k0, 16:18]) / self.task.config.arm_offset_scale)
-        return (np.stack(images), np.stack(offsets)) if images else None
+        """:attr:`LearnerSetup.demo_wrist` of the demonstrations besides the expert's (:func:`demo_wrist_pairs`)."""
+        return demo_wrist_pairs(self.demo_actions, expert_obs, self.other_demos, self.task.config.arm_offset_scale)
 
     # -------------------------------------------------------------------------------------------- features
     def _raw_tactile_slice(self, tactile_enc) -> tuple[int, int] | None:
