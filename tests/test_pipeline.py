@@ -26,7 +26,7 @@ def test_bad_settings_fail_before_anything_is_made(tmp_path, capsys):
                       (["--quick", "--steps", "10"], "less than one sponge_flipping episode"),
                       (["--held-offset.ucb-beta", "2", "--learner", "drqv2"], "held_offset setting, but the learner "
                                                                               "is drqv2"),
-                      (["--drqv2.nstep", "5"], "drqv2 setting, but the learner is held_offset"),
+                      (["--drqv2.nstep", "5"], "drqv2 setting, but the learner is held_touch"),
                       (["--residual-dims", "0", "4"], "no arm dims"),
                       (["--method", "avi", "--policy-inputs", "tactile"], "no tactile policy input"),
                       (["--image-encoder", str(tmp_path / "none.pt")], "encoder file not found"),

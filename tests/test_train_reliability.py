@@ -86,7 +86,7 @@ def test_broken_policy_file_and_eval_of_a_run(run, capsys):
     (["--drqv2.lr", "0", "--learner", "drqv2"], "drqv2.lr"),
     (["--held-offset.relative-box", "-1"], "relative_box"),
     (["--drqv2.nstep", "3"], None),  # a default value is harmless: not an error
-    (["--drqv2.nstep", "4"], "drqv2 setting, but the learner is held_offset"),
+    (["--drqv2.nstep", "4"], "drqv2 setting, but the learner is held_touch"),
     (["--steps", "10"], "less than one peg_insertion episode"),
 ])
 def test_settings_are_checked_before_any_work(image_encoder, tmp_path, capsys, argv, msg):

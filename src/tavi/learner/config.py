@@ -95,7 +95,7 @@ class TrainConfig:
     steps: int = 10_000
     seed: int = 0
     method: Literal["tavi", "avi", "tactile_only", "image_tactile_reward", "tdex", "bet"] = "tavi"
-    learner: Literal["drqv2", "held_offset", "two_level", "touch_offset", "held_touch"] = "held_offset"
+    learner: Literal["drqv2", "held_offset", "two_level", "touch_offset", "held_touch"] = "held_touch"
     variation: Literal["full", "physics"] = "full"
     object: str = ORIGINAL_OBJECT
     camera_shift: str = "none"
