@@ -80,7 +80,9 @@ def test_open_loop_replay_reproduces_the_demo_at_nominal(env):
     demo = _demo(env, seed=0)
     ep = run_episode(env, OpenLoopPolicy(np.asarray(demo.actions)), placement=env.config.nominal, seed=0, record=True)
     assert ep.success
-    np.testing.assert_array_equal(np.asarray(ep.actions), np.asarray(demo.actions))
+    # the env re-normalises each commanded wrist quaternion: for an already unit one that may move its last bit
+    # (numpy 2.4 does at one step of the eraser's demo), nothing more
+    np.testing.assert_allclose(np.asarray(ep.actions), np.asarray(demo.actions), rtol=0, atol=1e-12)
 
 
 @pytest.mark.parametrize("task", TASKS)
