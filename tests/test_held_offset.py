@@ -293,7 +293,8 @@ def test_wrist_prior_from_demonstrations_fits_an_affine_map_and_centres_the_rela
     """Demonstrations whose wrist offsets are an affine map of their contexts (a biased estimate: the table_change
     context of a tall object lies off its true shift): the fitted prior recovers the map, the agent's estimated
     shift is that map (no mean context needed), the relative box is centred on it with the half-width prior_box
-    (not relative_box) and the relative kernel's fixed map is its slope; fewer demonstrations than MIN_PRIOR_DEMOS, or contexts on a line, give no prior."""
+    (not relative_box) and the relative kernel's fixed map is its slope; fewer demonstrations than MIN_PRIOR_DEMOS,
+    or contexts on a line, give no prior."""
     from tavi.learner.held_offset import MIN_PRIOR_DEMOS, fit_wrist_prior
 
     rng = np.random.default_rng(3)

@@ -67,6 +67,7 @@ def measure(task: str, extra: int = 19, seed: int = 0, random_episodes: int = 20
     from tavi.data.record import record_task_demos
     from tavi.data.training import DemoRequirements, base_actions, load_training_demos, observations
     from tavi.envs import TaviEnv
+    from tavi.envs.scene import CONTROL_HZ
     from tavi.evaluation import evaluate
     from tavi.learner.held_offset import TableChangeContext, fit_wrist_prior
     from tavi.learner.residual import demo_reach_window
@@ -84,6 +85,8 @@ def measure(task: str, extra: int = 19, seed: int = 0, random_episodes: int = 20
     pairs = demo_wrist_pairs(base, obs, demos[1:], scale)
     prior = fit_wrist_prior(context, *pairs) if pairs is not None else None
     k0 = first_touch(base, obs)
+    if k0 is None:
+        raise ValueError(f"{task}: the expert demonstration never touches the object")
     demo_ctx = 2.0 * np.array([cfg.nominal.x, cfg.nominal.y]) / scale  # the context's constant, in offset units
     estimates = {"identity": lambda o: (context(o) - demo_ctx) * scale}
     if prior is not None:
@@ -93,7 +96,7 @@ def measure(task: str, extra: int = 19, seed: int = 0, random_episodes: int = 20
     errors: dict[str, list] = {k: [] for k in estimates}
     for c in env.task.eval_conditions():
         o, info = env.reset(seed=0, options={"condition": c})
-        planned = env.task.expert(info["placement"], None).action((k0 + 1) / 10.0)[16:18] - base[k0, 16:18]
+        planned = env.task.expert(info["placement"], None).action((k0 + 1) / CONTROL_HZ)[16:18] - base[k0, 16:18]
         for k, f in estimates.items():
             errors[k].append((f(o) - planned) * 100)
     out = {"task": task, "extra_demos": extra, "prior_fitted": prior is not None,

@@ -115,8 +115,13 @@ def executed_offset(
     return res
 
 
+#: N of total pad normal force above which a demonstration touches the object (its reach ends, its wrist is where
+#: the wrist prior reads it).
+TOUCH_THRESHOLD = 0.5
+
+
 def reach_window(base_z: np.ndarray, touch: np.ndarray, fade: int = 10, rise: float = 0.01,
-                 threshold: float = 0.5) -> np.ndarray:
+                 threshold: float = TOUCH_THRESHOLD) -> np.ndarray:
     """Per-step weight of the arm offsets that confines them to the demonstration's reach and grasp.
 
     The demonstration first touches the object at the first step whose total normal tactile force exceeds

@@ -49,7 +49,7 @@ from .agent import EpisodeStart, LearnerSetup, RewardScale
 from .config import CONFIG_FILE, RUN_ONLY, TrainConfig, relative_to_run, resolve
 from .features import FeatureExtractor, physical_std_floors
 from .learners import make_agent, policy_state_of
-from .residual import ACTION_DIM, ARM_DIMS, compose_action, demo_reach_window, executed_offset
+from .residual import ACTION_DIM, ARM_DIMS, TOUCH_THRESHOLD, compose_action, demo_reach_window, executed_offset
 
 log = logging.getLogger(__name__)
 
@@ -138,9 +138,9 @@ def demo_touch(observations: list[dict]) -> np.ndarray:
     return np.array([float(np.clip(np.asarray(o["tactile"])[..., 2], 0, None).sum()) for o in observations])
 
 
-def first_touch(actions: np.ndarray, observations: list[dict], threshold: float = 0.5) -> int | None:
-    """The first control step whose action is followed by more than ``threshold`` N of total pad normal force (as
-    the reach window counts a touch), or None if the pads never feel that much."""
+def first_touch(actions: np.ndarray, observations: list[dict], threshold: float = TOUCH_THRESHOLD) -> int | None:
+    """The first control step whose action is followed by more than ``threshold`` N of total pad normal force (a
+    touch, as :func:`~tavi.learner.residual.reach_window` counts one), or None if the pads never feel that much."""
     touched = np.flatnonzero(demo_touch(observations[1:len(actions) + 1]) > threshold)
     return int(touched[0]) if len(touched) else None
 
@@ -176,7 +176,7 @@ class TaviTrainer:
         # The expert demonstration, from config.demo (its first demonstration), 10 Hz aligned and checked against
         # the task before anything else: the base actions, the reward's expert frames and the normalisation
         # statistics all come from it.
-        demo = self._expert_demo()
+        demo, others = self._demos()
         self.env = make_env(self.task, image_size=c.image_size, robot=c.robot, reset=c.reset, success=c.success,
                             timeout=c.robot_timeout, camera_shift=c.camera_shift, camera_seed=c.seed)
         self.low, self.high = _action_bounds()
@@ -208,7 +208,8 @@ class TaviTrainer:
                                   tactile_slice=self._raw_tactile_slice(tactile_enc),
                                   tactile_stats=self._raw_tactile_stats(tactile_enc),
                                   grip_direction=getattr(self.task, "grip_direction", None),
-                                  demo_wrist=self._demo_wrist(obs))
+                                  demo_wrist=demo_wrist_pairs(self.demo_actions, obs, others,
+                                                              self.task.config.arm_offset_scale))
         self.agent = make_agent(c, self.setup)
         self.place_rng = np.random.default_rng(c.seed + 2)  # training conditions (placement, hidden physics)
         self.episode, self.global_step, self.history = 0, 0, []
@@ -216,20 +217,19 @@ class TaviTrainer:
         self.examples: dict[str, dict] = {}
         self._writer = None
 
-    def _expert_demo(self):
-        """The first demonstration of ``config.demo``, checked against the task; without ``config.demo``, the
-        scripted expert's, recorded now exactly as ``tavi demo`` records it (kept in ``recorded_demo``, which
-        :func:`train_tavi` saves as the run's ``demo.h5``)."""
+    def _demos(self):
+        """(the expert demonstration, the others): the first demonstration of ``config.demo`` and the rest, each
+        checked against the task; without ``config.demo``, the scripted expert's, recorded now exactly as ``tavi
+        demo`` records it (kept in ``recorded_demo``, which :func:`train_tavi` saves as the run's ``demo.h5``), and
+        no others."""
         from ..data.training import DemoRequirements, check_demo_fits, demo_from_memory, load_training_demos
 
         c = self.config
         req = DemoRequirements.of_task(self.task, c.image_size)
         self.recorded_demo = None
-        self.other_demos = []
         if c.demo:
             demos = load_training_demos(resolve(c.demo, self.run_dir), req)
-            self.other_demos = demos[1:]
-            return demos[0]
+            return demos[0], demos[1:]
         from ..data.record import record_demo
         from ..envs import TaviEnv
 
@@ -241,11 +241,7 @@ class TaviTrainer:
             env.close()
         demo = demo_from_memory(self.recorded_demo)
         check_demo_fits(demo, req)
-        return demo
-
-    def _demo_wrist(self, expert_obs: list[dict]) -> tuple[np.ndarray, np.ndarray] | None:
-        """:attr:`LearnerSetup.demo_wrist` of the demonstrations besides the expert's (:func:`demo_wrist_pairs`)."""
-        return demo_wrist_pairs(self.demo_actions, expert_obs, self.other_demos, self.task.config.arm_offset_scale)
+        return demo, []
 
     # -------------------------------------------------------------------------------------------- features
     def _raw_tactile_slice(self, tactile_enc) -> tuple[int, int] | None:

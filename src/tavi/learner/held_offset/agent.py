@@ -24,7 +24,8 @@ episode's OT return. This learner solves that bandit directly:
   pulled towards a least-squares fit of the best quarter of the episodes' offsets on their contexts
   (``shift_prior``).
 * **acting**: the first ``seed_episodes`` offsets are uniform random (over the box, or, with ``relative_box``
-  (table_change; 0.75 by default), within that half-width around the object's estimated shift); then, in
+  (table_change; 0.75 by default; ``prior_box``, 0.1, around a wrist prior fitted on the run's other
+  demonstrations, :func:`fit_wrist_prior`), within that half-width around the object's estimated shift); then, in
   training, the best of a fixed set of candidate offsets (with ``relative_box``, those within it) by the GP's
   upper confidence bound. Evaluation takes
   the best posterior mean. The offset is in actor units

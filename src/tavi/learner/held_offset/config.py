@@ -47,8 +47,8 @@ class HeldOffsetConfig:
             besides the expert's, as ``tavi run`` records): the object's estimated shift is the least-squares affine
             map from those demonstrations' first-image contexts to their wrist offsets (from the expert's) at first
             touch, the relative box around it has the half-width ``prior_box``, and the relative kernel's fixed map is
-            its slope; ``identity`` (or too few demonstrations): the
-            context less the mean of the episodes' contexts, mapped one to one.
+            its slope; ``identity`` (or too few demonstrations): the context less the mean of the episodes'
+            contexts, mapped one to one.
     """
 
     context: Literal["table_change", "image_change"] = "table_change"
