@@ -3,6 +3,8 @@ plus a delay, held while the demonstration holds the object."""
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 
@@ -186,3 +188,54 @@ def test_extrapolate_changes_nothing_without_touch():
         out.append(_episode(agent, _touching(), train=False)[agent.read_step])
         chosen[ext] = np.array(out)
     np.testing.assert_array_equal(chosen[False], chosen[True])
+
+
+def _saved_episode(path, mass, friction, rng, informative_step=5, steps=10):
+    from tavi.data import save_demo
+    from tavi.data.demo import Demo, Stream
+
+    tac = rng.normal(0.0, 0.01, (steps + 1, 15, 4, 4, 3))  # per-axis sums: about 0.15 N of noise
+    tac[informative_step, 6, 0, 0, 0] += np.log(mass * 9.81 / friction)  # the load shows as shear at one step
+    ts = np.arange(steps + 1) / 10.0
+    streams = {"tactile": Stream(tac, ts, "N", "", 10.0),
+               "image": Stream(np.zeros((steps + 1, 8, 8, 3), np.uint8), ts, "rgb", "", 10.0),
+               "hand_joints": Stream(np.zeros((steps + 1, 16)), ts, "rad", "", 10.0),
+               "arm_pose": Stream(np.tile([0, 0, 0, 1.0, 0, 0, 0], (steps + 1, 1)), ts, "m, wxyz", "", 10.0)}
+    demo = Demo(task="sponge_flipping", streams=streams,
+                actions=np.zeros((steps, 23)), action_timestamps=ts[:-1],
+                metadata={"physics": {"mass": mass, "friction": friction}})
+    save_demo(demo, path)
+
+
+def test_touch_context_finds_the_step_where_the_pads_tell_the_load(tmp_path, capsys):
+    from tavi.bench.touch_context import main as bench_main
+    from tavi.bench.touch_context import touch_context
+
+    rng = np.random.default_rng(0)
+    ep = tmp_path / "run" / "train" / "episodes"
+    ep.mkdir(parents=True)
+    for i in range(40):
+        _saved_episode(ep / f"episode_{i:03d}.h5", rng.uniform(0.03, 0.8), rng.uniform(0.7, 1.0), rng)
+    out = touch_context([tmp_path / "run"])
+    r2 = {r["step"]: r["r2"] for r in out["rows"]}
+    assert out["episodes"] == 40 and len(r2) == 10
+    assert r2[5] > 0.8
+    assert max(v for k, v in r2.items() if k != 5) < 0.3
+    assert bench_main([str(tmp_path / "run"), "--steps", "4:6", "--json"]) == 0
+    assert [r["step"] for r in json.loads(capsys.readouterr().out)["rows"]] == [4, 5]
+    # bad input: a range outside the episodes, a directory without episodes, an episode without its physics
+    assert bench_main([str(tmp_path / "run"), "--steps", "4:60"]) == 2
+    assert "--steps" in capsys.readouterr().err
+    assert bench_main([str(tmp_path)]) == 2
+    assert "no training episodes" in capsys.readouterr().err
+    bad = tmp_path / "bad" / "train" / "episodes"
+    bad.mkdir(parents=True)
+    for i in range(12):
+        _saved_episode(bad / f"e{i}.h5", 0.1, 0.8, rng)
+    from tavi.data import load_demo, save_demo
+    d = load_demo(bad / "e0.h5")
+    d.metadata = {}
+    (bad / "e0.h5").unlink()
+    save_demo(d, bad / "e0.h5")
+    assert bench_main([str(tmp_path / "bad")]) == 2
+    assert "metadata.physics" in capsys.readouterr().err
