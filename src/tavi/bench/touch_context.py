@@ -19,16 +19,13 @@ from __future__ import annotations
 
 import argparse
 import json
-import logging
 import sys
 from pathlib import Path
 
 import numpy as np
 
 from tavi.io import InputError
-
-log = logging.getLogger(__name__)
-GRAVITY = 9.81
+from tavi.tasks.base import GRAVITY
 
 
 def cv_r2(x: np.ndarray, y: np.ndarray, folds: int = 5, seed: int = 0) -> float:
@@ -50,21 +47,22 @@ def cv_r2(x: np.ndarray, y: np.ndarray, folds: int = 5, seed: int = 0) -> float:
 
 
 def episode_contexts(paths) -> tuple[np.ndarray, np.ndarray]:
-    """((n, T, 3) per-step pad force sums at each action's time, (n,) load m g / μ in N) of the episode files."""
-    from tavi.data.demo import load_demo
+    """((n, T, 3) per-step pad force sums at each action's time, (n,) load m g / μ in N) of the episode files (only
+    their tactile rows at the actions' times are read)."""
+    from tavi.data.demo import open_demo
 
     ctx, load, length = [], [], None
     for p in paths:
-        demo = load_demo(p)
-        phys = demo.metadata.get("physics")
-        if not phys or "mass" not in phys or "friction" not in phys:
-            raise InputError(f"{p}: metadata.physics: expected the episode's mass and friction (a training "
-                             "episode saved by tavi train/run)")
-        if "tactile" not in demo.streams:
-            raise InputError(f"{p}: streams.tactile: missing (the pads' readings)")
-        tac = demo.streams["tactile"]
-        rows = np.clip(np.searchsorted(tac.timestamps, demo.action_timestamps, side="right") - 1, 0, len(tac) - 1)
-        sums = np.asarray(tac.data, np.float64)[rows].reshape(len(rows), -1, 3).sum(1)
+        with open_demo(p) as f:
+            phys = f.metadata.get("physics")
+            if not phys or "mass" not in phys or "friction" not in phys:
+                raise InputError(f"{p}: metadata.physics: expected the episode's mass and friction (a training "
+                                 "episode saved by tavi train/run)")
+            if "tactile" not in f.streams or f.action_timestamps is None:
+                raise InputError(f"{p}: streams.tactile and actions: expected both (the pads' readings per step)")
+            ts = f.streams["tactile"].timestamps
+            rows = np.clip(np.searchsorted(ts, f.action_timestamps, side="right") - 1, 0, len(ts) - 1)
+            sums = np.asarray(f.read("tactile", rows), np.float64).reshape(len(rows), -1, 3).sum(1)
         length = len(rows) if length is None else min(length, len(rows))
         ctx.append(sums)
         load.append(phys["mass"] * GRAVITY / phys["friction"])
@@ -84,8 +82,10 @@ def touch_context(runs, steps: tuple[int, int] | None = None) -> dict:
     lo, hi = steps if steps is not None else (0, ctx.shape[1])
     if not 0 <= lo < hi <= ctx.shape[1]:
         raise InputError(f"--steps: expected a range within 0:{ctx.shape[1]}, got {lo}:{hi}")
-    y = np.log(load)
-    rows = [{"step": t, "r2": round(cv_r2(ctx[:, t], y), 3), "touched": int((ctx[:, t, 2] > 0.2).sum())}
+    from tavi.learner.touch_offset import TouchOffsetConfig
+
+    y, touch = np.log(load), TouchOffsetConfig().touch_threshold
+    rows = [{"step": t, "r2": round(cv_r2(ctx[:, t], y), 3), "touched": int((ctx[:, t, 2] > touch).sum())}
             for t in range(lo, hi)]
     return {"episodes": len(load), "rows": rows}
 
