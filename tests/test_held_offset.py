@@ -176,6 +176,7 @@ def test_a_run_with_more_demonstrations_calibrates_the_wrist_prior_on_them(image
     that prior gives back each one's offset from its first image to within a few millimetres."""
     from tavi.data.record import record_task_demos
     from tavi.data.training import DemoRequirements, load_training_demos
+    from tavi.learner.held_offset import MIN_PRIOR_DEMOS
 
     record_task_demos("sponge_flipping", tmp_path / "demos", extra=6, seed=0, video=False)
     cfg = TrainConfig(task="sponge_flipping", image_encoder=image_encoder, video_every=0, learner="held_offset",
@@ -197,6 +198,52 @@ def test_a_run_with_more_demonstrations_calibrates_the_wrist_prior_on_them(image
                     held_offset=HeldOffsetConfig(seed_episodes=2, candidates=64, wrist_prior="identity")),
         tmp_path / "identity", progress=False, max_episodes=1)
     assert identity.agent.wrist_prior is None
+    # the prior's context: the change against the scene without the sponge (the median of the 7 first images) or
+    # against the expert's first image, whichever predicts the demonstrations' wrists better (leave-one-out)
+    from tavi.learner.held_offset import TableChangeContext, background_image, wrist_prior_loo_error
+
+    firsts = np.concatenate([demos[0].image[:1], images])
+    np.testing.assert_array_equal(identity.agent.context.reference, demos[0].image[0])
+    refs = {}
+    for ref in ("background", "demo"):
+        run = train_tavi(
+            TrainConfig(task="sponge_flipping", image_encoder=image_encoder, video_every=0, learner="held_offset",
+                        demo=str(tmp_path / "demos"),
+                        held_offset=HeldOffsetConfig(seed_episodes=2, candidates=64, reference=ref)),
+            tmp_path / ref, progress=False, max_episodes=1)
+        assert run.agent.wrist_prior is not None
+        refs[ref] = run.agent.context
+    np.testing.assert_array_equal(refs["background"].reference, background_image(firsts))
+    np.testing.assert_array_equal(refs["demo"].reference, demos[0].image[0])
+    loo = {k: wrist_prior_loo_error(c, images, offsets) for k, c in refs.items()}
+    assert all(np.isfinite(v) and v > 0 for v in loo.values())
+    np.testing.assert_array_equal(tr.agent.context.reference, refs[min(loo, key=loo.get)].reference)  # auto
+    assert isinstance(tr.agent.context, TableChangeContext)
+    assert wrist_prior_loo_error(refs["demo"], images[:MIN_PRIOR_DEMOS], offsets[:MIN_PRIOR_DEMOS]) == np.inf
+
+
+def test_background_image_is_the_scene_without_the_object_and_locates_it_without_cancellation():
+    """First images of a red square on a grey table, at a different place in each: their per-pixel median is the
+    empty table, and the change against it is the square alone, so its centroid is the square's centre; against one
+    of the images instead, the overlap of the two squares cancels and the centroid lies between them."""
+    from tavi.learner.held_offset import background_image, image_change_moments
+
+    def scene(x, y):
+        im = np.full((40, 40, 3), 120, np.uint8)
+        im[y:y + 6, x:x + 6] = (220, 30, 30)
+        return im
+
+    places = [(2, 3), (30, 4), (8, 28), (20, 18), (31, 31), (14, 2), (3, 17)]
+    bg = background_image(np.stack([scene(*p) for p in places]))
+    np.testing.assert_array_equal(bg, np.full((40, 40, 3), 120, np.uint8))
+    m = image_change_moments(scene(12, 10), bg)
+    np.testing.assert_allclose(m[:2] * 40, [15.0, 13.0])  # the square's centre (x, y in pixels)
+    m_demo = image_change_moments(scene(12, 10), scene(15, 10))  # against an image whose square overlaps it
+    assert abs(m_demo[0] * 40 - 15.0) > 1.0
+    with pytest.raises(ValueError, match="background_image"):
+        background_image(scene(0, 0))
+    with pytest.raises(ValueError, match="reference"):
+        HeldOffsetConfig(reference="table")
 
 
 @pytest.mark.parametrize("task", ["sponge_flipping", "peg_insertion"])

@@ -7,7 +7,10 @@ training placements, seeds as :func:`tavi.data.record.record_task_demos`), fits 
 through its reach window, from:
 
 * ``identity``: the ``table_change`` context less the demonstration's (the learner's estimate without a prior);
-* ``prior``: the demonstrations' affine map of the context (the learner's estimate with one);
+* ``prior``: the demonstrations' affine map of the context against the expert demonstration's first image
+  (``--held-offset.reference demo``);
+* ``prior_background``: the same against the per-pixel median of the demonstrations' first images (the learner's
+  estimate with a prior, ``--held-offset.reference background``);
 * ``true``: the scripted expert's own wrist x, y at the episode's placement (privileged: an upper bound);
 
 each with the fingers of the demonstration (``demo``) or of the privileged expert, which knows the hidden physics
@@ -69,7 +72,7 @@ def measure(task: str, extra: int = 19, seed: int = 0, random_episodes: int = 20
     from tavi.envs import TaviEnv
     from tavi.envs.scene import CONTROL_HZ
     from tavi.evaluation import evaluate
-    from tavi.learner.held_offset import TableChangeContext, fit_wrist_prior
+    from tavi.learner.held_offset import TableChangeContext, background_image, fit_wrist_prior
     from tavi.learner.residual import demo_reach_window
     from tavi.learner.trainer import demo_wrist_pairs, first_touch
 
@@ -84,6 +87,11 @@ def measure(task: str, extra: int = 19, seed: int = 0, random_episodes: int = 20
     context = TableChangeContext(obs[0]["image"], env.camera, cfg.object_height, scale)
     pairs = demo_wrist_pairs(base, obs, demos[1:], scale)
     prior = fit_wrist_prior(context, *pairs) if pairs is not None else None
+    bg_context, bg_prior = None, None
+    if pairs is not None:
+        bg_context = TableChangeContext(background_image(np.concatenate([obs[0]["image"][None], pairs[0]])),
+                                        env.camera, cfg.object_height, scale)
+        bg_prior = fit_wrist_prior(bg_context, *pairs)
     k0 = first_touch(base, obs)
     if k0 is None:
         raise ValueError(f"{task}: the expert demonstration never touches the object")
@@ -91,6 +99,8 @@ def measure(task: str, extra: int = 19, seed: int = 0, random_episodes: int = 20
     estimates = {"identity": lambda o: (context(o) - demo_ctx) * scale}
     if prior is not None:
         estimates["prior"] = lambda o: (np.r_[context(o), 1.0] @ prior) * scale
+    if bg_prior is not None:
+        estimates["prior_background"] = lambda o: (np.r_[bg_context(o), 1.0] @ bg_prior) * scale
 
     # estimate errors against the expert's wrist at first touch, on the evaluation conditions
     errors: dict[str, list] = {k: [] for k in estimates}

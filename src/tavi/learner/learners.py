@@ -10,7 +10,8 @@ import numpy as np
 
 from .agent import Agent, LearnerSetup
 from .drqv2 import DrQv2Agent
-from .held_offset import HeldOffsetAgent, ImageChangeContext, TableChangeContext, fit_wrist_prior
+from .held_offset import (HeldOffsetAgent, ImageChangeContext, TableChangeContext, background_image, fit_wrist_prior,
+                          wrist_prior_loo_error)
 from .residual import ACTION_DIM, ARM_DIMS, HAND_DIMS
 from .touch_offset import TouchOffsetAgent
 from .two_level import TwoLevelAgent
@@ -39,7 +40,17 @@ def _held_offset(cfg, setup: LearnerSetup, mask: np.ndarray) -> HeldOffsetAgent:
         context = ImageChangeContext(setup.demo_first_image, c.change_threshold, c.change_moments)
     prior = None
     if c.context == "table_change" and c.wrist_prior == "demos" and setup.demo_wrist is not None:
-        prior = fit_wrist_prior(context, *setup.demo_wrist)
+        prior_context = context
+        if c.reference != "demo":  # against the scene without the object, seen in the demos' first images
+            images = np.concatenate([np.asarray(setup.demo_first_image)[None], np.asarray(setup.demo_wrist[0])])
+            background = TableChangeContext(background_image(images), setup.camera, setup.object_height,
+                                            setup.arm_offset_scale, c.change_threshold)
+            if c.reference == "background" or (wrist_prior_loo_error(background, *setup.demo_wrist)
+                                                < wrist_prior_loo_error(context, *setup.demo_wrist)):
+                prior_context = background
+        prior = fit_wrist_prior(prior_context, *setup.demo_wrist)
+        if prior is not None:
+            context = prior_context
     return HeldOffsetAgent(setup.obs_dim, ACTION_DIM, c, mask=mask, seed=setup.seed, context=context,
                            wrist_prior=prior)
 

@@ -88,9 +88,10 @@ class ImageChangeContext:
 
 
 class TableChangeContext:
-    """Raw ``table_change`` context (2,) of a first observation: the centroid of the change against the
-    demonstration's first image, back-projected through the calibrated camera onto the plane at ``object_height``
-    (m), times 2, in units of the arm offset (``arm_offset_scale`` m per actor unit). NaN when nothing changed.
+    """Raw ``table_change`` context (2,) of a first observation: the centroid of the change against a reference
+    image (the demonstration's first image, or the scene without the object, :func:`background_image`),
+    back-projected through the calibrated camera onto the plane at ``object_height`` (m), times 2, in units of the
+    arm offset (``arm_offset_scale`` m per actor unit). NaN when nothing changed.
 
     Args:
         camera: the env camera's calibration (a ``tavi.envs.scene.CameraConfig`` or its dict).
@@ -123,6 +124,15 @@ class TableChangeContext:
                 "threshold": self.threshold}
 
 
+def background_image(images) -> np.ndarray:
+    """(H, W, 3) uint8 per-pixel median of first images (N, H, W, 3) whose object lies in a different place in each:
+    the scene without the object wherever fewer than half of them cover a pixel."""
+    ims = np.asarray(images)
+    if ims.ndim != 4 or len(ims) < 2:
+        raise ValueError(f"background_image needs (N >= 2, H, W, C) images, got shape {ims.shape}")
+    return np.median(ims, axis=0).round().astype(np.uint8)
+
+
 def fit_wrist_prior(context, first_images, wrist_offsets, min_demos: int = MIN_PRIOR_DEMOS) -> np.ndarray | None:
     """(3, 2) least-squares affine map ``[ctx_x, ctx_y, 1] @ coef`` from the raw ``table_change`` contexts of
     demonstrations' first images (N, H, W, 3) to their wrist offsets (N, 2; actor units, from the expert
@@ -137,6 +147,25 @@ def fit_wrist_prior(context, first_images, wrist_offsets, min_demos: int = MIN_P
     if np.linalg.matrix_rank(x) < 3:
         return None
     return np.linalg.lstsq(x, y[ok], rcond=None)[0]
+
+
+def wrist_prior_loo_error(context, first_images, wrist_offsets) -> float:
+    """Leave-one-out RMS error (actor units) of :func:`fit_wrist_prior`'s map on the demonstrations: each one's
+    wrist offset predicted by the map fitted on the others; inf where a fit is impossible (too few demonstrations
+    with a context, or contexts on a line)."""
+    ctx = np.array([context({"image": im}) for im in first_images], np.float64).reshape(-1, 2)
+    y = np.asarray(wrist_offsets, np.float64).reshape(-1, 2)
+    ok = np.all(np.isfinite(ctx), 1) & np.all(np.isfinite(y), 1)
+    x, y = np.c_[ctx[ok], np.ones(int(ok.sum()))], y[ok]
+    if len(y) < MIN_PRIOR_DEMOS + 1 or np.linalg.matrix_rank(x) < 3:
+        return float("inf")
+    errors = []
+    for i in range(len(y)):
+        keep = np.arange(len(y)) != i
+        if np.linalg.matrix_rank(x[keep]) < 3:
+            return float("inf")
+        errors.append(x[i] @ np.linalg.lstsq(x[keep], y[keep], rcond=None)[0] - y[i])
+    return float(np.sqrt(np.mean(np.sum(np.square(errors), 1))))
 
 
 def context_from_dict(d: dict | None):

@@ -10,6 +10,8 @@ from typing import Literal
 #: needed: the alternative for a camera without one).
 CONTEXTS = ("table_change", "image_change")
 WRIST_PRIORS = ("demos", "identity")
+#: The image a ``table_change`` context with the demonstrations' wrist prior is taken against (``reference``).
+REFERENCES = ("auto", "background", "demo")
 #: The least number of demonstrations besides the expert's that calibrate the wrist prior (an affine map of a 2-d
 #: context has 3 coefficients per output).
 MIN_PRIOR_DEMOS = 5
@@ -49,6 +51,12 @@ class HeldOffsetConfig:
             touch, the relative box around it has the half-width ``prior_box``, and the relative kernel's fixed map is
             its slope; ``identity`` (or too few demonstrations): the context less the mean of the episodes'
             contexts, mapped one to one.
+        reference: with the demonstrations' wrist prior, the image the ``table_change`` context is the change
+            against: ``background`` (the per-pixel median of the demonstrations' first images: the scene without
+            the object, which lies elsewhere in each; the context is then where the object is, with no
+            cancellation where it overlaps the demonstration's), ``demo`` (the expert demonstration's first
+            image, as without a prior) or ``auto`` (whichever of the two predicts the demonstrations' wrists
+            better, by leave-one-out error: few demonstrations of a large object leave it on the median).
     """
 
     context: Literal["table_change", "image_change"] = "table_change"
@@ -65,6 +73,7 @@ class HeldOffsetConfig:
     fit_episodes: int = 150
     extrapolate: bool = False
     wrist_prior: Literal["demos", "identity"] = "demos"
+    reference: Literal["auto", "background", "demo"] = "auto"
 
     def __post_init__(self):
         if self.context not in CONTEXTS:
@@ -81,6 +90,8 @@ class HeldOffsetConfig:
                              f"units), got context {self.context!r}")
         if self.wrist_prior not in WRIST_PRIORS:
             raise ValueError(f"held_offset.wrist_prior must be one of {WRIST_PRIORS}, got {self.wrist_prior!r}")
+        if self.reference not in REFERENCES:
+            raise ValueError(f"held_offset.reference must be one of {REFERENCES}, got {self.reference!r}")
         if min(self.relative_box, self.prior_box, self.ucb_beta, self.shift_prior, self.change_threshold) < 0:
             raise ValueError("held_offset.relative_box, prior_box, ucb_beta, shift_prior and change_threshold must be "
                              ">= 0")
