@@ -15,7 +15,8 @@ through its reach window, from:
 
 each with the fingers of the demonstration (``demo``) or of the privileged expert, which knows the hidden physics
 (``privileged``), on the full regime's 10 evaluation conditions and on 20 random ones (seed 100). It also reports
-how far each estimate lies from the expert's wrist at first touch (cm).
+how far each estimate lies from the expert's wrist at first touch (cm), and the leave-one-out error of each prior on the
+demonstrations (cm; what `--held-offset.reference auto` compares).
 
 Usage:
 
@@ -72,7 +73,8 @@ def measure(task: str, extra: int = 19, seed: int = 0, random_episodes: int = 20
     from tavi.envs import TaviEnv
     from tavi.envs.scene import CONTROL_HZ
     from tavi.evaluation import evaluate
-    from tavi.learner.held_offset import TableChangeContext, background_image, fit_wrist_prior
+    from tavi.learner.held_offset import (TableChangeContext, background_image, fit_wrist_prior,
+                                         wrist_prior_loo_error)
     from tavi.learner.residual import demo_reach_window
     from tavi.learner.trainer import demo_wrist_pairs, first_touch
 
@@ -109,7 +111,12 @@ def measure(task: str, extra: int = 19, seed: int = 0, random_episodes: int = 20
         planned = env.task.expert(info["placement"], None).action((k0 + 1) / CONTROL_HZ)[16:18] - base[k0, 16:18]
         for k, f in estimates.items():
             errors[k].append((f(o) - planned) * 100)
+    loo = {}
+    if pairs is not None:  # leave-one-out error of each reference's prior on the demonstrations (cm)
+        loo = {"prior": wrist_prior_loo_error(context, *pairs) * scale * 100,
+               "prior_background": wrist_prior_loo_error(bg_context, *pairs) * scale * 100}
     out = {"task": task, "extra_demos": extra, "prior_fitted": prior is not None,
+           "loo_error_cm": {k: round(v, 3) for k, v in loo.items()},
            "estimate_error_cm": {k: {"mean": np.mean(v, 0).round(2).tolist(),
                                      "abs_max": np.abs(v).max(0).round(2).tolist()} for k, v in errors.items()},
            "rollouts": {}}
@@ -138,6 +145,8 @@ def main(argv=None) -> int:
     if a.json:
         print(json.dumps(out, indent=2))
     else:
+        for k, v in out["loo_error_cm"].items():
+            print(f"{k:9s} leave-one-out error on the demonstrations: {v:.2f} cm")
         for k, v in out["estimate_error_cm"].items():
             print(f"{k:9s} estimate - expert's wrist (cm): mean {v['mean']}, |max| {v['abs_max']}")
         for k, r in out["rollouts"].items():
