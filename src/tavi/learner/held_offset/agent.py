@@ -133,39 +133,41 @@ def background_image(images) -> np.ndarray:
     return np.median(ims, axis=0).round().astype(np.uint8)
 
 
+def _prior_rows(context, first_images, wrist_offsets) -> tuple[np.ndarray, np.ndarray]:
+    """(x (n, 3) = [ctx_x, ctx_y, 1], y (n, 2)) of the demonstrations with a finite context and wrist offset."""
+    ctx = np.array([context({"image": im}) for im in first_images], np.float64).reshape(-1, 2)
+    y = np.asarray(wrist_offsets, np.float64).reshape(-1, 2)
+    ok = np.all(np.isfinite(ctx), 1) & np.all(np.isfinite(y), 1)
+    return np.c_[ctx[ok], np.ones(int(ok.sum()))], y[ok]
+
+
+def _affine_fit(x: np.ndarray, y: np.ndarray, min_demos: int) -> np.ndarray | None:
+    if len(y) < min_demos or np.linalg.matrix_rank(x) < 3:
+        return None
+    return np.linalg.lstsq(x, y, rcond=None)[0]
+
+
 def fit_wrist_prior(context, first_images, wrist_offsets, min_demos: int = MIN_PRIOR_DEMOS) -> np.ndarray | None:
     """(3, 2) least-squares affine map ``[ctx_x, ctx_y, 1] @ coef`` from the raw ``table_change`` contexts of
     demonstrations' first images (N, H, W, 3) to their wrist offsets (N, 2; actor units, from the expert
     demonstration's, at first touch), or None when fewer than ``min_demos`` have a context (their object moved) or
     the contexts do not span two dimensions."""
-    ctx = np.array([context({"image": im}) for im in first_images], np.float64).reshape(-1, 2)
-    y = np.asarray(wrist_offsets, np.float64).reshape(-1, 2)
-    ok = np.all(np.isfinite(ctx), 1) & np.all(np.isfinite(y), 1)
-    if ok.sum() < min_demos:
-        return None
-    x = np.c_[ctx[ok], np.ones(int(ok.sum()))]
-    if np.linalg.matrix_rank(x) < 3:
-        return None
-    return np.linalg.lstsq(x, y[ok], rcond=None)[0]
+    return _affine_fit(*_prior_rows(context, first_images, wrist_offsets), min_demos)
 
 
 def wrist_prior_loo_error(context, first_images, wrist_offsets) -> float:
     """Leave-one-out RMS error (actor units) of :func:`fit_wrist_prior`'s map on the demonstrations: each one's
     wrist offset predicted by the map fitted on the others; inf where a fit is impossible (too few demonstrations
     with a context, or contexts on a line)."""
-    ctx = np.array([context({"image": im}) for im in first_images], np.float64).reshape(-1, 2)
-    y = np.asarray(wrist_offsets, np.float64).reshape(-1, 2)
-    ok = np.all(np.isfinite(ctx), 1) & np.all(np.isfinite(y), 1)
-    x, y = np.c_[ctx[ok], np.ones(int(ok.sum()))], y[ok]
-    if len(y) < MIN_PRIOR_DEMOS + 1 or np.linalg.matrix_rank(x) < 3:
-        return float("inf")
+    x, y = _prior_rows(context, first_images, wrist_offsets)
     errors = []
     for i in range(len(y)):
         keep = np.arange(len(y)) != i
-        if np.linalg.matrix_rank(x[keep]) < 3:
+        coef = _affine_fit(x[keep], y[keep], MIN_PRIOR_DEMOS)
+        if coef is None:
             return float("inf")
-        errors.append(x[i] @ np.linalg.lstsq(x[keep], y[keep], rcond=None)[0] - y[i])
-    return float(np.sqrt(np.mean(np.sum(np.square(errors), 1))))
+        errors.append(x[i] @ coef - y[i])
+    return float(np.sqrt(np.mean(np.sum(np.square(errors), 1)))) if errors else float("inf")
 
 
 def context_from_dict(d: dict | None):
