@@ -119,3 +119,54 @@ def test_a_peg_crushed_in_the_cup_looks_pale_not_like_a_success():
 
     a, b = ok.observations[-1]["image"], ep.observations[-1]["image"]
     assert red(a) > 10 and red(b) == 0 and pale(b) > 0 and pale(a) == 0
+
+
+def _fake_run(tmp_path, image_encoder):
+    """A training run's files, as ``tavi run`` lays them out, with four saved episodes: two that end on the
+    demonstration's last image (successes) and two that end on noise (failures)."""
+    import dataclasses
+    import shutil
+
+    from tavi.data import record_demo, save_demo
+    from tavi.envs import TaviEnv
+
+    env = TaviEnv("sponge_flipping")
+    demo, _ = record_demo(env, seed=0)
+    env.close()
+    run = tmp_path / "run"
+    (run / "train" / "episodes").mkdir(parents=True)
+    save_demo(demo, run / "demos" / "demo.h5")
+    (run / "encoders").mkdir()
+    shutil.copy(image_encoder, run / "encoders" / "image_tavi.pt")
+    (run / "train" / "config.json").write_text(json.dumps({
+        "task": "sponge_flipping", "demo": "../demos", "image_encoder": "../encoders/image_tavi.pt",
+        "reward_features": "image", "episode_frames": 10, "expert_frames": 1, "reward_reg": 0.05}))
+    rng = np.random.default_rng(0)
+    for i, ok in enumerate((True, False, True, False)):
+        image = demo.streams["image"]
+        data = image.data.copy()
+        if not ok:
+            data[-12:] = rng.integers(0, 255, data[-12:].shape, dtype=np.uint8)
+        ep = dataclasses.replace(demo, streams={**demo.streams, "image": dataclasses.replace(image, data=data)},
+                                 metadata={**demo.metadata, "success": ok, "broken": False})
+        save_demo(ep, run / "train" / "episodes" / f"{i:06d}.h5")
+    return run
+
+
+def test_rescore_ranks_a_runs_saved_episodes_under_other_encoders(tmp_path, image_encoder, capsys):
+    run = _fake_run(tmp_path, image_encoder)
+    assert main([str(run), "--rescore", "run", "untrained", "pixels", image_encoder, "--json"]) == 0
+    rows = json.loads(capsys.readouterr().out)
+    assert [r["encoder"] for r in rows] == ["run", "untrained", "pixels", image_encoder]
+    for r in rows:
+        assert r["episodes"] == 4 and r["successes"] == 2 and r["broken"] == 0
+        assert r["auroc_all"] == 1.0  # a success ends on the expert's last image, a failure on noise
+    # what is missing or unknown is named, no traceback
+    assert main([str(run), "--rescore", "nosuch"]) == 2
+    assert "--rescore nosuch: not one of run, untrained, pixels" in capsys.readouterr().err
+    for f in (run / "train" / "episodes").iterdir():
+        f.unlink()
+    assert main([str(run), "--rescore", "run"]) == 2
+    assert "no saved training episodes" in capsys.readouterr().err
+    assert main([str(tmp_path), "--rescore", "run"]) == 2
+    assert "no config.json" in capsys.readouterr().err

@@ -9,6 +9,13 @@ RUN_DIR: a ``tavi run`` output (its ``train/``) or a ``tavi train`` run director
 failures, for the failures where the object broke and for the others (dropped, missed). 1.0: the reward ranks every
 success above every failure of that kind; 0.5: chance. Issue target: ≥ 0.95 per failure mode.
 
+The same episodes re-scored under other image encoders (:func:`rescore_run`; no RL, no simulation): the run's saved
+training episodes (``train/episodes/*.h5``) and its demonstration, the OT reward of the run's settings, the AUROC
+of each encoder's per-episode return — ``run`` (the run's own encoder: its recorded ranking again), ``untrained``
+(the same network, freshly initialised), ``pixels`` (the raw image) or an encoder file:
+
+    python -m tavi.bench.reward_auroc RUN_DIR --rescore run untrained pixels other.pt [--json]
+
 Offline, reproducible, no RL (:func:`offline_ranking`):
 
     python -m tavi.bench.reward_auroc --offline --task peg_insertion --seed 0 [--seed 1 ...] [--loss tavi]
@@ -56,6 +63,76 @@ def run_history(run_dir: str | Path) -> tuple[str, list[dict]]:
         raise InputError(f"{run_dir}: no checkpoint.pt (not a training run)")
     state = torch.load(ckpt, map_location="cpu", weights_only=False)
     return state["config"]["task"], state["history"]
+
+
+# ---------------------------------------------------------------------------------------------------- rescore
+#: The reference encoders of :func:`rescore_run`, besides encoder files.
+RESCORE_REFERENCES = ("run", "untrained", "pixels")
+
+
+def _train_dir(run_dir: str | Path) -> Path:
+    d = Path(run_dir)
+    return d / "train" if (d / "train" / "config.json").is_file() else d
+
+
+def rescore_run(run_dir: str | Path, encoders: list[str], seed: int = 0) -> list[dict]:
+    """AUROC of a run's saved training episodes' OT returns under each of ``encoders`` (``run``, ``untrained``,
+    ``pixels`` or an image encoder file, :data:`RESCORE_REFERENCES`): the reward as the run computed it (its
+    episode and expert frames and regularisation) against the run's expert demonstration, with another encoder's
+    features. ``untrained`` is the run encoder's network with fresh weights (torch seed ``seed``). One dict per
+    encoder: ``encoder`` and :func:`tavi.reward.ranking.reward_ranking`'s counts and AUROCs. Raises
+    :class:`tavi.io.InputError` naming what is missing."""
+    import torch
+
+    from tavi.data import load_demo
+    from tavi.data.training import load_demos
+    from tavi.encoders.encoder import Encoder, load_encoder
+    from tavi.encoders.reward_quality import PixelEncoder
+    from tavi.io import InputError
+    from tavi.reward import RewardConfig
+    from tavi.reward.ot import ot_rewards
+
+    train = _train_dir(run_dir)
+    cfg_path = train / "config.json"
+    if not cfg_path.is_file():
+        raise InputError(f"{run_dir}: no config.json (not a training run)")
+    cfg = json.loads(cfg_path.read_text())
+    if cfg.get("reward_features", "image") != "image":
+        raise InputError(f"{cfg_path}: reward_features is {cfg.get('reward_features')!r}; re-scoring covers the "
+                         "image reward only")
+    if not cfg.get("demo") or not cfg.get("image_encoder"):
+        raise InputError(f"{cfg_path}: needs the run's demo and image_encoder paths")
+    episodes = sorted((train / "episodes").glob("*.h5"))
+    if not episodes:
+        raise InputError(f"{train / 'episodes'}: no saved training episodes (the run had save_episodes off)")
+    for e in encoders:
+        if e not in RESCORE_REFERENCES and not Path(e).is_file():
+            raise InputError(f"--rescore {e}: not one of {', '.join(RESCORE_REFERENCES)} and no such encoder file")
+    expert_images = load_demos((train / cfg["demo"]).resolve())[0].image
+    frames, history = [], []
+    for p in episodes:
+        d = load_demo(p)
+        frames.append(np.asarray(d.streams["image"].data)[1:])  # the observation after each step, as the trainer
+        history.append({"success": bool(d.metadata.get("success")), "broken": bool(d.metadata.get("broken"))})
+    run_encoder = load_encoder((train / cfg["image_encoder"]).resolve(), "cpu")
+    rc = RewardConfig(cfg.get("episode_frames", 10), cfg.get("expert_frames", 1), cfg.get("reward_reg", 0.05))
+    rows = []
+    for name in encoders:
+        if name == "run":
+            enc = run_encoder
+        elif name == "untrained":
+            torch.manual_seed(seed)
+            enc = Encoder({k: v for k, v in run_encoder.config.items()
+                           if k in ("modality", "backbone", "image_size", "out_dim")}).eval()
+        elif name == "pixels":
+            enc = PixelEncoder()
+        else:
+            enc = load_encoder(name, "cpu")
+        goal = np.asarray(enc.encode(expert_images), np.float64)
+        scored = [dict(h, reward=float(ot_rewards(np.asarray(enc.encode(f), np.float64), goal, rc)[0].sum()))
+                  for f, h in zip(frames, history)]
+        rows.append({"encoder": name, **reward_ranking(scored)})
+    return rows
 
 
 # ------------------------------------------------------------------------------------------------------ offline
@@ -361,6 +438,9 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("runs", nargs="*", help="training runs (without --offline)")
     p.add_argument("--json", action="store_true")
+    p.add_argument("--rescore", nargs="+", default=None, metavar="ENCODER",
+                   help="re-score each run's saved training episodes under these image encoders: run, untrained, "
+                        "pixels or encoder files")
     p.add_argument("--offline", action="store_true", help="the offline benchmark (no RL): see the module docstring")
     p.add_argument("--task", action="append", default=[], help="task (repeatable; --offline)")
     p.add_argument("--seed", action="append", type=int, default=[], help="tavi run seed (repeatable; default 0)")
@@ -397,6 +477,18 @@ def main(argv: list[str] | None = None) -> int:
             return 0
         if not args.runs:
             raise InputError("give training run directories, or --offline --task T")
+        if args.rescore:
+            rows = [{"run": r, **row} for r in args.runs for row in rescore_run(r, args.rescore)]
+            if args.json:
+                print(json.dumps(rows))
+            else:
+                print(f"{'run':32s} {'encoder':24s} {'eps':>4s} {'succ':>4s} {'AUROC all':>9s} {'broken':>6s} "
+                      f"{'other':>6s}")
+                for r in rows:
+                    print(f"{r['run'][-32:]:32s} {Path(r['encoder']).name[-24:]:24s} {r['episodes']:4d} "
+                          f"{r['successes']:4d} {_fmt(r['auroc_all']):>9s} {_fmt(r.get('auroc_broken')):>6s} "
+                          f"{_fmt(r.get('auroc_other')):>6s}")
+            return 0
         rows = []
         for r in args.runs:
             task, hist = run_history(r)
