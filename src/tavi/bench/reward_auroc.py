@@ -11,7 +11,8 @@ success above every failure of that kind; 0.5: chance. Issue target: ≥ 0.95 pe
 
 The same episodes re-scored under other image encoders (:func:`rescore_run`; no RL, no simulation): the run's saved
 training episodes (``train/episodes/*.h5``) and its demonstration, the OT reward of the run's settings, the AUROC
-of each encoder's per-episode return — ``run`` (the run's own encoder: its recorded ranking again), ``untrained``
+of each encoder's per-episode return — ``run`` (the run's own encoder: its recorded ranking again, up to
+the rewards of the first episodes, scored before the run fixed its reward scale), ``untrained``
 (the same network, freshly initialised), ``pixels`` (the raw image) or an encoder file:
 
     python -m tavi.bench.reward_auroc RUN_DIR --rescore run untrained pixels other.pt [--json]
@@ -49,14 +50,18 @@ log = logging.getLogger(__name__)
 DEFAULT_CACHE = Path("runs/reward_auroc")
 
 
+def _train_dir(run_dir: str | Path, marker: str) -> Path:
+    """The training run directory of ``run_dir``: its ``train/`` (a ``tavi run`` output) where that holds
+    ``marker``, else ``run_dir`` itself."""
+    d = Path(run_dir)
+    return d / "train" if (d / "train" / marker).is_file() else d
+
+
 def run_history(run_dir: str | Path) -> tuple[str, list[dict]]:
     """(task, training history) of a run directory (``tavi run`` output or its ``train/``)."""
     import torch
 
-    d = Path(run_dir)
-    if (d / "train" / "checkpoint.pt").is_file():
-        d = d / "train"
-    ckpt = d / "checkpoint.pt"
+    ckpt = _train_dir(run_dir, "checkpoint.pt") / "checkpoint.pt"
     if not ckpt.is_file():
         from tavi.io import InputError
 
@@ -70,9 +75,6 @@ def run_history(run_dir: str | Path) -> tuple[str, list[dict]]:
 RESCORE_REFERENCES = ("run", "untrained", "pixels")
 
 
-def _train_dir(run_dir: str | Path) -> Path:
-    d = Path(run_dir)
-    return d / "train" if (d / "train" / "config.json").is_file() else d
 
 
 def rescore_run(run_dir: str | Path, encoders: list[str], seed: int = 0) -> list[dict]:
@@ -92,7 +94,7 @@ def rescore_run(run_dir: str | Path, encoders: list[str], seed: int = 0) -> list
     from tavi.reward import RewardConfig
     from tavi.reward.ot import ot_rewards
 
-    train = _train_dir(run_dir)
+    train = _train_dir(run_dir, "config.json")
     cfg_path = train / "config.json"
     if not cfg_path.is_file():
         raise InputError(f"{run_dir}: no config.json (not a training run)")
@@ -131,7 +133,7 @@ def rescore_run(run_dir: str | Path, encoders: list[str], seed: int = 0) -> list
         goal = np.asarray(enc.encode(expert_images), np.float64)
         scored = [dict(h, reward=float(ot_rewards(np.asarray(enc.encode(f), np.float64), goal, rc)[0].sum()))
                   for f, h in zip(frames, history)]
-        rows.append({"encoder": name, **reward_ranking(scored)})
+        rows.append({"task": cfg.get("task"), "encoder": name, **reward_ranking(scored)})
     return rows
 
 
@@ -477,33 +479,27 @@ def main(argv: list[str] | None = None) -> int:
             return 0
         if not args.runs:
             raise InputError("give training run directories, or --offline --task T")
-        if args.rescore:
-            rows = [{"run": r, **row} for r in args.runs for row in rescore_run(r, args.rescore)]
-            if args.json:
-                print(json.dumps(rows))
-            else:
-                print(f"{'run':32s} {'encoder':24s} {'eps':>4s} {'succ':>4s} {'AUROC all':>9s} {'broken':>6s} "
-                      f"{'other':>6s}")
-                for r in rows:
-                    print(f"{r['run'][-32:]:32s} {Path(r['encoder']).name[-24:]:24s} {r['episodes']:4d} "
-                          f"{r['successes']:4d} {_fmt(r['auroc_all']):>9s} {_fmt(r.get('auroc_broken')):>6s} "
-                          f"{_fmt(r.get('auroc_other')):>6s}")
-            return 0
         rows = []
         for r in args.runs:
-            task, hist = run_history(r)
-            rows.append({"run": r, "task": task, **reward_ranking(hist)})
+            if args.rescore:
+                rows += [{"run": r, **row} for row in rescore_run(r, args.rescore)]
+            else:
+                task, hist = run_history(r)
+                rows.append({"run": r, "task": task, **reward_ranking(hist)})
     except InputError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
     if args.json:
         print(json.dumps(rows))
         return 0
-    print(f"{'run':40s} {'task':16s} {'eps':>4s} {'succ':>4s} {'AUROC all':>9s} {'broken':>6s} {'AUROC broken':>12s} "
-          f"{'AUROC other':>11s}")
+    enc = f"{'encoder':24s} " if args.rescore else ""
+    print(f"{'run':40s} {'task':16s} {enc}{'eps':>4s} {'succ':>4s} {'AUROC all':>9s} {'broken':>6s} "
+          f"{'AUROC broken':>12s} {'AUROC other':>11s}")
     for r in rows:
-        print(f"{r['run'][-40:]:40s} {r['task']:16s} {r['episodes']:4d} {r['successes']:4d} {_fmt(r['auroc_all']):>9s} "
-              f"{r.get('broken', '—')!s:>6s} {_fmt(r.get('auroc_broken')):>12s} {_fmt(r.get('auroc_other')):>11s}")
+        enc = f"{Path(r['encoder']).name[-24:]:24s} " if args.rescore else ""
+        print(f"{r['run'][-40:]:40s} {r['task']:16s} {enc}{r['episodes']:4d} {r['successes']:4d} "
+              f"{_fmt(r['auroc_all']):>9s} {r.get('broken', '—')!s:>6s} {_fmt(r.get('auroc_broken')):>12s} "
+              f"{_fmt(r.get('auroc_other')):>11s}")
     return 0
 
 
