@@ -123,3 +123,45 @@ def test_a_cracked_bowl_slips_out_of_the_pinch_and_is_not_carried_beside_the_sta
         assert ok.success and not ok.broken
     finally:
         env.close()
+
+
+def test_a_bowl_cracked_as_it_is_set_down_falls_apart_and_the_next_episode_restores_it():
+    """A bowl that cracks under the set-down's press (break force between the carry's grip and the press's) lies
+    beside the stack, but without its wall and collar: those are neither drawn nor colliding, so the camera never
+    shows an upright bowl there for a cracked one. A reset brings the whole bowl back."""
+    from tavi.tasks.base import Physics
+
+    env = TaviEnv(make_task("bowl_unstacking", variation="physics"), render_image=False)
+    try:
+        nominal = bu.PHYSICS.make(0.1, 0.8)
+        expert = PrivilegedExpertPolicy(env)
+        obs, info = env.reset(seed=0, options={"condition": Condition(env.config.nominal, nominal)})
+        expert.reset(info["placement"])
+        grips = []
+        for t in range(env.config.episode_length):
+            obs, *_ = env.step(expert.act(obs, t))
+            grips.append(env.grip_force)
+        grips = np.asarray(grips)
+        geoms = np.flatnonzero(env.model.geom_bodyid == _body(env, "bowl"))
+        sound = env.model.geom_contype[geoms].copy(), env.model.geom_rgba[geoms].copy()
+        carry = grips[45:65].max()  # carried high above the table
+        press = grips[65:].max()  # set down beside the stack
+        assert press > carry
+        between = Physics(nominal.mass, nominal.friction, nominal.grip, (carry + press) / 2)
+        ep = run_episode(env, PrivilegedExpertPolicy(env), condition=Condition(env.config.nominal, between), seed=0)
+        assert ep.broken and not ep.success
+        names = [mujoco.mj_id2name(env.model, mujoco.mjtObj.mjOBJ_GEOM, int(g)) or "" for g in geoms]
+        shards = np.array([n.startswith(("bowl_wall", "bowl_collar")) for n in names])
+        assert shards.sum() == 2 * bu.N_SLABS
+        assert np.all(env.model.geom_rgba[geoms[shards], 3] == 0)
+        assert np.all(env.model.geom_contype[geoms[shards]] == 0)
+        assert np.all(env.model.geom_conaffinity[geoms[shards]] == 0)
+        assert np.all(env.model.geom_rgba[geoms[~shards], 3] == 1)  # the foot and floor stay, dark
+        top, low = env.data.xpos[_body(env, "bowl")], env.data.xpos[_body(env, "lower_bowl")]
+        assert np.hypot(*(top[:2] - low[:2])) > 2 * bu.R_RIM  # it cracked beside the stack
+        ok = run_episode(env, PrivilegedExpertPolicy(env), condition=Condition(env.config.nominal, nominal), seed=0)
+        assert ok.success and not ok.broken
+        assert np.array_equal(env.model.geom_contype[geoms], sound[0])
+        assert np.array_equal(env.model.geom_rgba[geoms], sound[1])
+    finally:
+        env.close()

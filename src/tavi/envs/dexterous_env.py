@@ -178,7 +178,8 @@ class TaviEnv(gym.Env):
         self._root = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_BODY, "hand_root")
         # The compiled model's values that hidden physics and breaking change, restored at every reset.
         self._model0 = {k: getattr(self.model, k).copy()
-                        for k in ("body_mass", "body_inertia", "geom_friction", "geom_rgba", "geom_size")}
+                        for k in ("body_mass", "body_inertia", "geom_friction", "geom_rgba", "geom_size",
+                                 "geom_contype", "geom_conaffinity")}
         self._object = self.task.object_body_id(self.model) if self.config.object_body else -1
         self._renderer: mujoco.Renderer | None = None
         self._video_renderer: mujoco.Renderer | None = None

@@ -131,6 +131,12 @@ def _bowl_geoms(prefix: str, bowl: BowlObject, mass: float, priority: int, floor
     return "".join(parts)
 
 
+def _is_shard(model, geom: int) -> bool:
+    """Whether a top-bowl geom is part of its wall or rim collar (what a cracked bowl loses)."""
+    name = mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_GEOM, int(geom)) or ""
+    return name.startswith(("bowl_wall", "bowl_collar"))
+
+
 # ---------------------------------------------------------------------------------------------- the expert
 # A two-finger pinch of the top bowl's near (−x) wall: the middle fingertip inside, the thumb tip outside, above
 # the lower bowl's rim; index and ring finger stay straight, clear above the rim.
@@ -178,12 +184,17 @@ class BowlUnstacking(Task):
         return f'<adhesion name="cling" body="lower_floor" ctrlrange="0 1" gain="{CLING}"/>'
 
     def mark_broken(self, model) -> None:
-        """A cracked bowl turns dark grey and its friction falls to :data:`BROKEN_FRICTION`: it slips out of the
-        pinch wherever it cracked (back onto the stack, or onto the table), so the final frames never show a
-        cracked bowl set down beside the stack like a lifted one, whatever the bowl's colour."""
+        """A cracked bowl falls apart: its wall and rim collar are gone (neither drawn nor colliding), and what is
+        left, its foot and floor, turns dark grey with its friction down to :data:`BROKEN_FRICTION`. It slips out
+        of the pinch wherever it cracked (a hard pinch hooks the collar, whatever the friction), so the final frames
+        never show an upright bowl beside the stack for a cracked one, whatever its colour."""
         super().mark_broken(model)
         geoms = np.flatnonzero(model.geom_bodyid == self.object_body_id(model))
         model.geom_friction[geoms, 0] = BROKEN_FRICTION
+        shards = [g for g in geoms if _is_shard(model, g)]
+        model.geom_rgba[shards, 3] = 0.0
+        model.geom_contype[shards] = 0
+        model.geom_conaffinity[shards] = 0
 
     def _adr(self, model, joint: str) -> int:
         return int(model.jnt_qposadr[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, joint)])
