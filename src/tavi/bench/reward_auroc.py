@@ -75,8 +75,6 @@ def run_history(run_dir: str | Path) -> tuple[str, list[dict]]:
 RESCORE_REFERENCES = ("run", "untrained", "pixels")
 
 
-
-
 def rescore_run(run_dir: str | Path, encoders: list[str], seed: int = 0) -> list[dict]:
     """AUROC of a run's saved training episodes' OT returns under each of ``encoders`` (``run``, ``untrained``,
     ``pixels`` or an image encoder file, :data:`RESCORE_REFERENCES`): the reward as the run computed it (its

@@ -186,7 +186,7 @@ class BowlUnstacking(Task):
     def mark_broken(self, model) -> None:
         """A cracked bowl falls apart: its wall and rim collar are gone (neither drawn nor colliding), and what is
         left, its foot and floor, turns dark grey with its friction down to :data:`BROKEN_FRICTION`. It slips out
-        of the pinch wherever it cracked (a hard pinch hooks the collar, whatever the friction), so the final frames
+        of the pinch wherever it cracked (a pinch can hold a bowl by its collar, not only by friction), so the final frames
         never show an upright bowl beside the stack for a cracked one, whatever its colour."""
         super().mark_broken(model)
         geoms = np.flatnonzero(model.geom_bodyid == self.object_body_id(model))
